@@ -1,0 +1,217 @@
+"""The utility coordinator: discovers the agents, announces the run, drives it, ends it, writes the summary.
+
+Lockstep: publish tick k (with the references of the step), wait until every agent's state of step k has
+arrived, repeat. Real time: announce an epoch a little in the future, publish references on the timeline's
+wall-clock schedule, and wait for the agents' closing reports.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from gridswarm import messages
+from gridswarm.config import Scenario
+from gridswarm.errors import MissingAgentsError, StepTimeoutError
+from gridswarm.family import family
+from gridswarm.names import COORDINATOR, coord_key, family_keys, split_key
+from gridswarm.participants import Membership, Presence, expected_participants
+from gridswarm.timeline import refs_at, step_refs
+from gridswarm.wire import Drop, DropCounter, Rejected, decode, encode
+
+REALTIME_LEAD_S = 0.5  # the epoch is announced this far ahead so every agent starts on time
+
+
+class Coordinator:
+    def __init__(self, session: zenoh.Session, scenario: Scenario) -> None:
+        self.session = session
+        self.scenario = scenario
+        self.run = scenario.run.name
+        self.pop = family(scenario.run.family).population(scenario)
+        self.agents = list(self.pop.ids)
+        self._column = {a: j for j, a in enumerate(self.agents)}
+        self.drops = DropCounter()
+        self.published: Counter[str] = Counter()
+        self.statuses: dict[str, dict[str, Any]] = {}
+        self._latest_seq = np.full(len(self.agents), -1, dtype=np.int64)
+        self._cond = threading.Condition()
+        self._declared: list[Any] = []
+        self.ticks = 0
+        self.wall_s = 0.0
+
+    def __enter__(self) -> Coordinator:
+        s, run, fam = self.session, self.run, family(self.scenario.run.family)
+        self._declared += [
+            s.declare_subscriber(family_keys(run, fam.name, fam.channel), self._on_state),
+            s.declare_subscriber(f"gs/{run}/*/*/status", self._on_status),
+        ]
+        self.pubs = {ch: s.declare_publisher(coord_key(run, ch)) for ch in ("run", "tick", "ref", "event", "status")}
+        self._declared += list(self.pubs.values())
+        self.membership = Membership(s, run, COORDINATOR, expected_participants(self.scenario))
+        self.ready = Presence(s, run, expected_participants(self.scenario), "ready")
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.ready.close()
+        self.membership.close()
+        for entity in reversed(self._declared):
+            entity.undeclare()
+        self._declared.clear()
+
+    # -- callbacks ----------------------------------------------------------------------------------------
+    def _decoded(self, sample: zenoh.Sample) -> tuple[str, Any] | None:
+        parts = split_key(str(sample.key_expr))
+        source = parts[1] if parts else str(sample.key_expr)
+        try:
+            if source not in self._column:
+                raise Rejected(Drop.UNKNOWN_SOURCE, source)
+            env = decode(sample.payload.to_bytes())
+            if env.src != source:
+                raise Rejected(Drop.SRC_MISMATCH, env.src)
+        except Rejected as exc:
+            with self._cond:
+                self.drops.count(source, exc.reason, exc.detail)
+            return None
+        return source, env
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        got = self._decoded(sample)
+        if got is not None:
+            source, env = got
+            with self._cond:
+                j = self._column[source]
+                self._latest_seq[j] = max(self._latest_seq[j], env.seq)
+                self._cond.notify_all()
+
+    def _on_status(self, sample: zenoh.Sample) -> None:
+        got = self._decoded(sample)
+        if got is not None and got[1].type == messages.AGENT_STATUS.name:
+            with self._cond:
+                self.statuses[got[0]] = got[1].body
+                self._cond.notify_all()
+
+    # -- publishing ---------------------------------------------------------------------------------------
+    def _put(self, channel: str, type_: str, seq: int, t_sim: float, body: dict[str, Any]) -> None:
+        self.pubs[channel].put(encode(type_, COORDINATOR, seq, t_sim, body))
+        self.published[str(self.pubs[channel].key_expr)] += 1
+
+    # -- the run ------------------------------------------------------------------------------------------
+    def start(self) -> dict[str, Any]:
+        """Handshake, then announce the run; returns the announcement."""
+        timing = self.scenario.timing
+        self.membership.join(timing.join_timeout_s)
+        self.ready.wait_all(timing.join_timeout_s, "coordinator waiting for ready participants")
+        run = self.scenario.run
+        lead = REALTIME_LEAD_S if self.scenario.mode == "realtime" else 0.0
+        info = {
+            "run_id": self.run, "mode": self.scenario.mode, "epoch_ns": time.time_ns() + int(lead * 1e9),
+            "seed": run.seed, "dt": run.dt, "steps": run.steps, "speed": run.speed,
+        }
+        self._put("run", messages.RUN.name, 0, 0.0, info)
+        return info
+
+    def _wait_states(self, k: int) -> None:
+        timeout = self.scenario.timing.step_timeout_s
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while self._latest_seq.min() < k:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    late = [a for a, s in zip(self.agents, self._latest_seq, strict=True) if s < k]
+                    raise StepTimeoutError(k, late, timeout)
+                self._cond.wait(min(left, 0.5))
+
+    def drive_lockstep(self) -> None:
+        dt = self.scenario.run.dt
+        for k in range(self.scenario.run.steps + 1):
+            self._put("tick", messages.TICK.name, k, k * dt, {"k": k, "refs": step_refs(self.scenario, k)})
+            self._wait_states(k)
+            self.ticks = k + 1
+
+    def drive_realtime(self, info: dict[str, Any]) -> None:
+        run = self.scenario.run
+        epoch_s = info["epoch_ns"] / 1e9
+        for seq, entry in enumerate(sorted(self.scenario.timeline, key=lambda e: e.t), start=1):
+            if entry.t > run.duration:
+                break
+            time.sleep(max(0.0, epoch_s + entry.t / run.speed - time.time()))
+            refs = refs_at(self.scenario, entry.t)
+            self._put("ref", messages.REF.name, seq, entry.t, {"refs": refs})
+            self._put("event", messages.EVENT.name, seq, entry.t, {"name": entry.name, "refs": refs})
+        time.sleep(max(0.0, epoch_s + run.duration / run.speed - time.time()))
+
+    def gather(self) -> None:
+        timeout = self.scenario.timing.end_timeout_s
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while len(self.statuses) < len(self.agents):
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise MissingAgentsError("closing reports", set(self.agents) - set(self.statuses), timeout)
+                self._cond.wait(left)
+
+    def finish(self, state: str, reason: str = "") -> None:
+        """Publish the end (or abort) with this coordinator's own counts, which include this very message."""
+        self.published[str(self.pubs["status"].key_expr)] += 1
+        body: dict[str, Any] = {
+            "state": state, "published_by_key": dict(self.published), "agents": sorted(self.statuses),
+        }
+        if reason:
+            body["reason"] = reason[:500]
+        t_end = self.scenario.run.steps * self.scenario.run.dt
+        self.pubs["status"].put(encode(messages.STATUS.name, COORDINATOR, 0, t_end, body))
+
+    def summary(self, state: str, reason: str = "") -> dict[str, Any]:
+        agents = []
+        for a in self.agents:
+            st = self.statuses.get(a, {})
+            agents.append({
+                "id": a, "pid": st.get("pid"), "host": st.get("host"), "state": st.get("state", "missing"),
+                "published": st.get("published", 0), "received": st.get("received", 0),
+                "dropped": st.get("dropped", {}), "overruns": st.get("overruns", 0), "steps": st.get("steps", 0),
+            })
+        run = self.scenario.run
+        return {
+            "run_id": self.run, "mode": self.scenario.mode, "state": state, "reason": reason,
+            "scenario": self.scenario.source, "family": run.family, "seed": run.seed, "dt": run.dt,
+            "steps": run.steps, "sim_time_s": run.steps * run.dt, "duration_s": round(self.wall_s, 4),
+            "agents": agents,
+            "coordinator": {"ticks": self.ticks, "published": sum(self.published.values()),
+                            "dropped": self.drops.by_reason()},
+        }
+
+
+def run_coordinator(scenario: Scenario, out: Path | None) -> dict[str, Any]:
+    """Program of the coordinator process; writes ``out/summary.json`` however the run ends."""
+    from gridswarm.bus import open_session
+
+    role = "rendezvous" if scenario.bus.mode == "peer" else "member"
+    with open_session(scenario.bus, role) as session, Coordinator(session, scenario) as coord:
+        state, reason = "done", ""
+        try:
+            info = coord.start()
+            t0 = time.perf_counter()
+            if scenario.mode == "lockstep":
+                coord.drive_lockstep()
+            else:
+                coord.drive_realtime(info)
+            coord.gather()
+            coord.wall_s = time.perf_counter() - t0
+        except BaseException as exc:
+            state, reason = ("interrupted", "SIGINT") if isinstance(exc, KeyboardInterrupt) else ("failed", str(exc))
+            coord.finish("abort", reason)
+            raise
+        finally:
+            summary = coord.summary(state, reason)
+            if out is not None:
+                out.mkdir(parents=True, exist_ok=True)
+                (out / "summary.json").write_text(json.dumps(summary, indent=2))
+        coord.finish("end")
+        return summary

@@ -1,0 +1,189 @@
+"""The launcher: one scenario, every agent its own OS process, plus the coordinator and the recorder.
+
+``launch`` resolves the scenario (overrides, mode, a unique run id, a free loopback rendezvous), writes it to
+``OUT/scenario.toml`` for the children, starts them, and supervises: a child that exits badly fails the run
+with its stderr tail; SIGINT stops everyone — agents and coordinator first, the recorder last so the file
+holds the tail — and no process is left behind.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import secrets
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import IO, Any
+
+import tomli_w
+
+from gridswarm.bus import free_tcp_endpoint
+from gridswarm.config import BusConfig, Mode, Scenario, apply_override, load_scenario, scenario_to_dict
+from gridswarm.errors import GridswarmError, ProcessFailedError, RunAborted
+from gridswarm.family import family
+
+GRACE_S = 5.0
+_TAIL_LINES = 25
+
+
+@dataclass
+class Child:
+    name: str
+    proc: subprocess.Popen[bytes]
+    log_path: Path
+    log: IO[bytes]
+
+    def tail(self) -> str:
+        self.log.flush()
+        lines = self.log_path.read_text(errors="replace").splitlines()
+        return "\n".join(lines[-_TAIL_LINES:])
+
+
+def new_run_id(name: str) -> str:
+    return f"{name}-{datetime.now(UTC):%Y%m%dT%H%M%S}-{secrets.token_hex(2)}"
+
+
+def resolve(path: str | Path, mode: Mode | None, overrides: list[str] | None) -> Scenario:
+    """The scenario as this run executes it: overrides, mode, unique run id, a free rendezvous port."""
+    base = load_scenario(path, overrides)
+    data = scenario_to_dict(base)
+    if mode is not None:
+        apply_override(data, f"run.mode={mode}")
+    apply_override(data, f"run.name={new_run_id(base.run.name)}")
+    if base.bus.rendezvous == BusConfig().rendezvous and not any(o.startswith("bus.") for o in overrides or []):
+        data["bus"]["rendezvous"] = free_tcp_endpoint()  # several runs may share a machine
+    text = tomli_w.dumps(_without_none(data))
+    from gridswarm.config import scenario_from_dict
+
+    return scenario_from_dict(data, source=str(path), text=text)
+
+
+def _without_none(node: Any) -> Any:
+    if isinstance(node, dict):
+        return {k: _without_none(v) for k, v in node.items() if v is not None}
+    if isinstance(node, list):
+        return [_without_none(v) for v in node]
+    return node
+
+
+def _command(*args: str) -> list[str]:
+    return [sys.executable, "-m", "gridswarm.cli", *args]
+
+
+class Swarm:
+    """The children of one distributed run."""
+
+    def __init__(self, scenario: Scenario, out: Path) -> None:
+        self.scenario = scenario
+        self.out = out
+        self.children: list[Child] = []
+        (out / "logs").mkdir(parents=True, exist_ok=True)
+        self.scenario_file = out / "scenario.toml"
+        self.scenario_file.write_text(scenario.text)
+
+    def spawn(self, name: str, *args: str) -> Child:
+        log_path = self.out / "logs" / f"{name.replace('/', '-')}.log"
+        log = log_path.open("wb")
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        # A new session: the launcher alone decides when and how its children are signalled.
+        proc = subprocess.Popen(
+            _command(*args), stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+            start_new_session=True,
+        )
+        child = Child(name, proc, log_path, log)
+        self.children.append(child)
+        return child
+
+    def start(self) -> None:
+        sc, scen = self.scenario, str(self.scenario_file)
+        if sc.bus.mode == "client":
+            self.spawn("router", "router", "--scenario", scen)
+        self.spawn("coordinator", "coordinator", "--scenario", scen, "--out", str(self.out))
+        if sc.record.enabled:
+            self.spawn("recorder", "record", "--scenario", scen, "--out", str(self.out))
+        for agent in family(sc.run.family).population(sc).ids:
+            self.spawn(agent, "agent", "--scenario", scen, "--id", agent)
+
+    def supervise(self, timeout_s: float) -> None:
+        """Until the coordinator, the recorder and every agent exit 0; the first bad exit fails the run."""
+        deadline = time.monotonic() + timeout_s
+        waited = [c for c in self.children if c.name != "router"]
+        while True:
+            for child in waited:
+                code = child.proc.poll()
+                if code is not None and code != 0:
+                    raise ProcessFailedError(child.name, code, child.tail())
+            if all(c.proc.poll() == 0 for c in waited):
+                return
+            if time.monotonic() > deadline:
+                raise RunAborted(f"the run did not end within {timeout_s:g} s")
+            time.sleep(0.05)
+
+    def stop(self) -> None:
+        """SIGINT to agents and coordinator, then the recorder, then the router; SIGKILL whatever lingers."""
+        order = [
+            [c for c in self.children if c.name not in ("recorder", "router")],
+            [c for c in self.children if c.name == "recorder"],
+            [c for c in self.children if c.name == "router"],
+        ]
+        for group in order:
+            alive = [c for c in group if c.proc.poll() is None]
+            for c in alive:
+                _signal(c.proc, signal.SIGINT)
+            _wait_all(alive, GRACE_S)
+            for c in alive:
+                if c.proc.poll() is None:
+                    _signal(c.proc, signal.SIGKILL)
+            _wait_all(alive, GRACE_S)
+        for c in self.children:
+            c.log.close()
+
+
+def _signal(proc: subprocess.Popen[bytes], sig: signal.Signals) -> None:
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, sig)
+
+
+def _wait_all(children: list[Child], timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    for c in children:
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+
+
+def merge_recorder_report(out: Path) -> dict[str, Any]:
+    summary_path = out / "summary.json"
+    if not summary_path.exists():
+        raise GridswarmError(f"the coordinator wrote no {summary_path}")
+    summary = json.loads(summary_path.read_text())
+    rec_path = out / "recorder.json"
+    if rec_path.exists():
+        summary["recorder"] = json.loads(rec_path.read_text())
+    summary_path.write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0) -> dict[str, Any]:
+    """Run a resolved scenario in its mode; returns the summary (also in ``out/summary.json``)."""
+    out.mkdir(parents=True, exist_ok=True)
+    if scenario.mode == "engine":
+        from gridswarm.coordinator.engine import run_engine
+
+        (out / "scenario.toml").write_text(scenario.text)
+        return run_engine(scenario, out)
+    swarm = Swarm(scenario, out)
+    try:
+        swarm.start()
+        swarm.supervise(timeout_s)
+    finally:
+        swarm.stop()
+    summary = merge_recorder_report(out)
+    summary["processes"] = {c.name: c.proc.pid for c in swarm.children}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary

@@ -1,0 +1,137 @@
+"""The recorder process: everything under ``gs/<run>/**`` into ``run.mcap``, nothing acknowledged lost.
+
+Zenoh callbacks only enqueue (sample key, bytes, receive time); the main thread writes, so chunk compression
+never stalls the network threads. When the coordinator announces the end, the recorder waits until it holds as
+many messages per key as every publisher says it sent (their closing reports carry the counts), then finishes
+the file. SIGTERM and SIGINT finish the file too: everything received up to then is in it.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import signal
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import zenoh
+from gridswarm.coordinator.metadata import run_metadata, scenario_attachment
+from gridswarm.coordinator.recorder import McapRecorder
+
+from gridswarm import messages
+from gridswarm.config import Scenario
+from gridswarm.names import RECORDER, run_keys
+from gridswarm.participants import Membership, expected_participants
+from gridswarm.wire import Rejected, decode
+
+
+class Stop(Exception):
+    """Raised from the SIGTERM handler to leave the write loop through the normal exit path."""
+
+
+class RecorderNode:
+    def __init__(self, session: zenoh.Session, scenario: Scenario, rec: McapRecorder) -> None:
+        self.session = session
+        self.scenario = scenario
+        self.rec = rec
+        self.inbox: queue.SimpleQueue[tuple[str, bytes, int]] = queue.SimpleQueue()
+        self.received: Counter[str] = Counter()
+        self.promised: Counter[str] = Counter()
+        self.reported: set[str] = set()
+        self.end: dict[str, Any] | None = None
+
+    def __enter__(self) -> RecorderNode:
+        self.sub = self.session.declare_subscriber(
+            run_keys(self.scenario.run.name),
+            lambda s: self.inbox.put((str(s.key_expr), s.payload.to_bytes(), time.time_ns())),
+        )
+        expected = expected_participants(self.scenario)
+        self.membership = Membership(self.session, self.scenario.run.name, RECORDER, expected)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.membership.close()
+        self.sub.undeclare()
+
+    def _write(self, key: str, payload: bytes, log_time_ns: int) -> None:
+        self.rec.add(key, payload, log_time_ns)
+        self.received[key] += 1
+        if not key.endswith("/status"):
+            return
+        try:
+            env = decode(payload)
+        except Rejected:
+            return
+        if env.type in (messages.AGENT_STATUS.name, messages.STATUS.name):
+            self.promised.update({k: int(v) for k, v in env.body.get("published_by_key", {}).items()})
+            self.reported.add(env.src)
+            if env.type == messages.STATUS.name:
+                self.end = env.body
+
+    def drain(self, timeout_s: float) -> bool:
+        try:
+            item = self.inbox.get(timeout=timeout_s)
+        except queue.Empty:
+            return False
+        self._write(*item)
+        while True:
+            try:
+                self._write(*self.inbox.get_nowait())
+            except queue.Empty:
+                return True
+
+    def missing(self) -> dict[str, int]:
+        keys = set(self.promised)
+        return {k: self.promised[k] - self.received[k] for k in sorted(keys) if self.received[k] < self.promised[k]}
+
+    def record(self) -> None:
+        """Write until the run's end is acknowledged (or the end timeout passes)."""
+        self.membership.join(self.scenario.timing.join_timeout_s)
+        while self.end is None:
+            self.drain(0.2)
+            self.rec.flush_if_due()
+        expected = set(self.end.get("agents", []))
+        deadline = time.monotonic() + self.scenario.timing.end_timeout_s
+        while (self.missing() or not expected <= self.reported) and time.monotonic() < deadline:
+            self.drain(0.05)
+        self.drain(0.0)
+
+    def report(self) -> dict[str, Any]:
+        return {
+            "recorded": sum(self.received.values()),
+            "keys": len(self.received),
+            "missing": self.missing(),
+            "end": (self.end or {}).get("state", "none"),
+            **{k: v for k, v in self.rec.stats().items() if k in ("rejected", "bytes")},
+        }
+
+
+def _raise_stop(signum: int, frame: object) -> None:
+    raise Stop(signal.Signals(signum).name)
+
+
+def run_recorder(scenario: Scenario, out: Path) -> dict[str, Any]:
+    """Program of the recorder process: writes ``out/run.mcap`` and ``out/recorder.json``."""
+    from gridswarm.bus import open_session
+
+    out.mkdir(parents=True, exist_ok=True)
+    signal.signal(signal.SIGTERM, _raise_stop)
+    rec_conf = scenario.record
+    with (
+        open_session(scenario.bus) as session,
+        McapRecorder(
+            out / "run.mcap", chunk_bytes=rec_conf.chunk_bytes, flush_s=rec_conf.flush_s,
+            metadata=run_metadata(scenario), attachments=[scenario_attachment(scenario)],
+        ) as rec,
+        RecorderNode(session, scenario, rec) as node,
+    ):
+        try:
+            node.record()
+        except (Stop, KeyboardInterrupt):
+            node.drain(0.0)
+        finally:
+            report = node.report()
+            (out / "recorder.json").write_text(json.dumps(report, indent=2))
+    return report

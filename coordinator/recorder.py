@@ -1,0 +1,256 @@
+"""The MCAP recorder: every message heard on the bus, as received, in one indexed file (DESIGN.md §2).
+
+It mirrors mcap's writer lifecycle — start, add, finish — as a context manager. The layout it writes is the one
+`gridswarm.coordinator.recording` reads: one channel per key, msgpack messages, a jsonschema schema per message
+type, zstd chunks; payloads that fail `gridswarm.wire.decode` are kept verbatim on ``<key>#rejected``.
+
+Durability: a chunk is written and handed to the OS once it reaches ``chunk_bytes`` or once ``flush_s`` has passed
+since the previous one, so a kill -9 loses at most about ``flush_s`` of messages and the rest stays readable.
+
+Threads and signals: `add` may be called from subscriber threads while the main thread calls `finish`; a lock
+serialises them. A signal handler should only set a flag (or raise) and leave `finish` to the main flow; if it
+calls `finish` itself while this thread is inside `add`, the finish is deferred to the end of that `add`.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections import Counter
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any
+
+from mcap.writer import CompressionType, Writer
+
+from gridswarm.wire import Rejected, decode, message_type
+
+from .recording import MSGPACK, RAW, REJECTED_SUFFIX, RecordingError
+
+__all__ = ["McapRecorder"]
+
+_UINT32 = 0xFFFFFFFF
+_UINT64 = 2**64 - 1
+
+try:
+    _LIBRARY = f"gridswarm {version('gridswarm')}"
+except PackageNotFoundError:  # running from a source tree that was never installed
+    _LIBRARY = "gridswarm unknown"
+
+
+class McapRecorder:
+    """Writes one recording. Use as ``with McapRecorder(path, metadata=...) as rec: rec.add(key, payload, t)``."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        chunk_bytes: int = 256 * 1024,
+        flush_s: float = 0.5,
+        metadata: Mapping[str, Mapping[str, str]] | None = None,
+        attachments: list[tuple[str, str, bytes]] | None = None,
+    ) -> None:
+        if chunk_bytes <= 0:
+            raise RecordingError(path, f"chunk_bytes must be positive, got {chunk_bytes}")
+        if not flush_s >= 0:
+            raise RecordingError(path, f"flush_s must be >= 0 s, got {flush_s}")
+        self.path = Path(path)
+        self._chunk_bytes = chunk_bytes
+        self._flush_s = flush_s  # s of wall time
+        self._pending_metadata = [(name, _check_metadata(path, name, data)) for name, data in (metadata or {}).items()]
+        self._attachments = list(attachments or [])
+        self._state = "new"  # new → open → finished
+        self._lock = threading.RLock()  # reentrant so a signal handler on a thread inside add() cannot deadlock
+        self._busy = False
+        self._finish_deferred = False
+        self._file: IO[bytes] | None = None
+        self._writer: Writer | None = None
+        self._schemas: dict[str, int] = {}  # message type → schema id
+        self._channels: dict[tuple[str, str], int] = {}  # (key, message type or REJECTED_SUFFIX) → channel id
+        self._per_key: Counter[str] = Counter()
+        self._rejected: Counter[str] = Counter()
+        self._bytes = 0
+        self._late = 0
+        self._chunk_end = 0  # file offset after the last chunk written
+        self._chunk_time = 0.0  # monotonic s of the last chunk written
+
+    # lifecycle ------------------------------------------------------------------------------------------------
+    def __enter__(self) -> McapRecorder:
+        return self.start()
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.finish()
+
+    def start(self) -> McapRecorder:
+        """Create the file and write the header, run metadata and attachments."""
+        with self._lock:
+            if self._state != "new":
+                raise RecordingError(self.path, f"start() on a recorder that is already {self._state}")
+            self._file = open(self.path, "wb")  # noqa: SIM115  (owned by the recorder, closed in finish())
+            try:
+                self._writer = Writer(self._file, chunk_size=self._chunk_bytes, compression=CompressionType.ZSTD)
+                self._writer.start(profile="", library=_LIBRARY)
+                now = time.time_ns()
+                for name, data in self._pending_metadata:
+                    self._writer.add_metadata(name, data)
+                for name, media_type, data in self._attachments:  # create_time 0 = unknown, per the MCAP spec
+                    self._writer.add_attachment(0, now, name, media_type, data)
+                self._file.flush()  # the header must be on disk before any chunk can be useful
+            except BaseException:
+                self._state = "finished"
+                self._file.close()
+                raise
+            self._pending_metadata.clear()
+            self._state = "open"
+            self._chunk_end, self._chunk_time = self._file.tell(), time.monotonic()
+        return self
+
+    def finish(self) -> None:
+        """Write the last chunk, the summary and the footer, and close the file. Idempotent."""
+        with self._lock:
+            if self._busy:  # re-entered from a signal handler on this thread, mid-add: finish when add is done
+                self._finish_deferred = True
+                return
+            self._finish()
+
+    def _finish(self) -> None:
+        if self._state == "finished":
+            return
+        state, self._state = self._state, "finished"
+        if state == "new":
+            return
+        assert self._writer is not None and self._file is not None
+        try:
+            self._writer.finish()
+            self._chunk_end = self._file.tell()
+        finally:
+            self._file.close()
+
+    # writing ----------------------------------------------------------------------------------------------------
+    def add(self, key: str, payload: bytes, log_time_ns: int) -> bool:
+        """Store one payload heard on ``key`` at ``log_time_ns`` (receive time, ns since the Unix epoch).
+
+        Returns True if it was a valid envelope; an invalid one is stored on ``key#rejected`` and counted by
+        reason. After `finish` (messages still arriving during shutdown) it is dropped, counted as late.
+        """
+        if isinstance(log_time_ns, bool) or not isinstance(log_time_ns, int) or not 0 <= log_time_ns <= _UINT64:
+            raise RecordingError(self.path, f"log_time_ns must be integer ns since the epoch, got {log_time_ns!r}")
+        payload = bytes(payload)
+        with self._writing() as writer:
+            if writer is None:
+                self._late += 1
+                return False
+            try:
+                env = decode(payload)
+            except Rejected as exc:
+                self._rejected[exc.reason.value] += 1
+                channel = self._channel(writer, key, None)
+                writer.add_message(channel, log_time=log_time_ns, data=payload, publish_time=log_time_ns)
+                ok = False
+            else:
+                channel = self._channel(writer, key, env.type)
+                writer.add_message(
+                    channel, log_time=log_time_ns, data=payload, publish_time=env.t_pub, sequence=env.seq & _UINT32
+                )
+                self._per_key[key] += 1
+                ok = True
+            self._bytes += len(payload)
+            self._after_add(writer)
+            return ok
+
+    def flush(self) -> None:
+        """Write the chunk in progress now and hand everything to the OS."""
+        with self._writing() as writer:
+            if writer is not None:
+                self._flush_chunk(writer)
+
+    def flush_if_due(self) -> bool:
+        """Flush if ``flush_s`` has passed since the last chunk; call it from an idle loop, since `add` only checks
+        the clock when a message arrives and a quiet spell would otherwise leave the open chunk in memory."""
+        with self._writing() as writer:
+            if writer is None or time.monotonic() - self._chunk_time < self._flush_s:
+                return False
+            self._flush_chunk(writer)
+            return True
+
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        """Add a metadata record (e.g. the closing summary of a run); before `start` it joins the initial ones."""
+        data = _check_metadata(self.path, name, data)
+        with self._writing() as writer:
+            if self._state == "new":
+                self._pending_metadata.append((name, data))
+            elif writer is None:
+                raise RecordingError(self.path, f"add_metadata({name!r}) after finish()")
+            else:
+                writer.add_metadata(name, data)
+                self._flush_chunk(writer)  # a closing summary is worth a chunk boundary: make it durable now
+
+    def stats(self) -> dict[str, Any]:
+        """Counts so far: valid messages per key and in total, rejected by reason, payload and file bytes."""
+        with self._lock:
+            return {
+                "messages": dict(self._per_key),
+                "total": sum(self._per_key.values()),
+                "rejected": dict(self._rejected),
+                "late": self._late,
+                "bytes": self._bytes,
+                "file_bytes": self._file.tell() if self._state == "open" and self._file else self._chunk_end,
+            }
+
+    # internals --------------------------------------------------------------------------------------------------
+    @contextmanager
+    def _writing(self) -> Iterator[Writer | None]:
+        """Hold the lock around a write; yields None once finished. Runs a finish deferred by a signal handler."""
+        with self._lock:
+            self._busy = True
+            try:
+                yield self._writer if self._state == "open" else None
+            finally:
+                self._busy = False
+                if self._finish_deferred:
+                    self._finish()
+
+    def _channel(self, writer: Writer, key: str, type_name: str | None) -> int:
+        """Channel for (key, type), registering the type's schema once. Several types on one key → several channels."""
+        slot = (key, type_name or REJECTED_SUFFIX)
+        channel = self._channels.get(slot)
+        if channel is not None:
+            return channel
+        if type_name is None:
+            channel = writer.register_channel(key + REJECTED_SUFFIX, RAW, 0, {"gridswarm": "failed wire.decode"})
+        else:
+            schema = self._schemas.get(type_name)
+            if schema is None:
+                data = json.dumps(message_type(type_name).json_schema()).encode()
+                schema = self._schemas[type_name] = writer.register_schema(type_name, "jsonschema", data)
+            channel = writer.register_channel(key, MSGPACK, schema, {})
+        self._channels[slot] = channel
+        return channel
+
+    def _after_add(self, writer: Writer) -> None:
+        """Make a chunk the writer just cut (size limit) reach the OS; cut one if flush_s has passed."""
+        assert self._file is not None
+        if self._file.tell() != self._chunk_end:
+            self._file.flush()
+            self._chunk_end, self._chunk_time = self._file.tell(), time.monotonic()
+        elif time.monotonic() - self._chunk_time >= self._flush_s:
+            self._flush_chunk(writer)
+
+    def _flush_chunk(self, writer: Writer) -> None:
+        assert self._file is not None
+        writer.flush()
+        self._chunk_end, self._chunk_time = self._file.tell(), time.monotonic()
+
+
+def _check_metadata(path: str | Path, name: str, data: Mapping[str, str]) -> dict[str, str]:
+    """MCAP metadata is str → str; fail here with the culprit named rather than deep inside the writer."""
+    bad = [k for k, v in data.items() if not isinstance(k, str) or not isinstance(v, str)]
+    if not isinstance(name, str) or bad:
+        raise RecordingError(path, f"metadata {name!r}: keys and values must be strings, not {bad[:5]}")
+    return dict(data)

@@ -1,0 +1,227 @@
+"""Reading recordings back: messages, per-agent trajectories, run metadata and attachments.
+
+This module owns the file layout `McapRecorder` writes (DESIGN.md §2): one channel per key with
+``message_encoding = "msgpack"`` and a ``jsonschema`` schema per message type; payloads that failed
+`gridswarm.wire.decode` sit verbatim on ``<key>#rejected`` channels (no schema, ``application/octet-stream``).
+
+A recording whose writer was killed has no footer or summary. It is read linearly instead, and the reading stops
+at the last whole record: everything up to the last complete chunk is returned, a half-written tail is not.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import struct
+from collections import defaultdict
+from collections.abc import Iterator
+from dataclasses import dataclass
+from fnmatch import fnmatchcase
+from pathlib import Path
+from typing import Any
+
+import msgpack
+import numpy as np
+from mcap.exceptions import EndOfFile
+from mcap.reader import make_reader
+from mcap.records import Attachment, Channel, McapRecord, Message, Metadata
+from mcap.stream_reader import StreamReader
+from mcap.writer import MCAP0_MAGIC
+
+from gridswarm.errors import GridswarmError
+from gridswarm.wire import Envelope
+
+__all__ = [
+    "MSGPACK",
+    "RAW",
+    "REJECTED_SUFFIX",
+    "RecordedMessage",
+    "RecordingError",
+    "Trajectory",
+    "attachments",
+    "is_complete",
+    "iter_messages",
+    "metadata",
+    "trajectories",
+]
+
+MSGPACK = "msgpack"  # message encoding of valid envelopes (MCAP registry name)
+RAW = "application/octet-stream"  # message encoding of rejected payloads: opaque bytes, no schema
+REJECTED_SUFFIX = "#rejected"  # '#' cannot occur in a Zenoh key expression, so topics never collide
+
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode u8, record length u64
+_FOOTER_OPCODE = 0x02
+_FOOTER_LEN = _RECORD_HEAD.size + 8 + 8 + 4
+
+
+class RecordingError(GridswarmError):
+    """A recording cannot be written or read as asked."""
+
+    def __init__(self, path: str | Path, what: str) -> None:
+        self.path = str(path)
+        super().__init__(f"{path}: {what}")
+
+
+@dataclass(frozen=True, slots=True)
+class RecordedMessage:
+    """One stored message; ``envelope`` is None for a payload the recorder rejected (``raw`` keeps it)."""
+
+    topic: str
+    log_time_ns: int  # receive time at the recorder, ns since the Unix epoch
+    publish_time_ns: int  # sender's ``t_pub``; the log time for rejected payloads
+    envelope: Envelope | None
+    raw: bytes
+
+
+@dataclass(frozen=True, slots=True)
+class Trajectory:
+    """Samples of one body field from one source, in ``seq`` order; ``value`` is (n,) or (n, k) for arrays."""
+
+    seq: np.ndarray  # int64
+    t_sim: np.ndarray  # float64, s of simulated time
+    value: np.ndarray  # float64
+
+    def __len__(self) -> int:
+        return len(self.seq)
+
+
+def is_complete(path: str | Path) -> bool:
+    """True if the writer finished: the file ends with a footer record and the closing magic."""
+    size = os.path.getsize(path)
+    if size < 2 * len(MCAP0_MAGIC) + _FOOTER_LEN:
+        return False
+    with open(path, "rb") as f:
+        f.seek(size - len(MCAP0_MAGIC) - _FOOTER_LEN)
+        tail = f.read()
+    opcode, length = _RECORD_HEAD.unpack_from(tail)
+    return opcode == _FOOTER_OPCODE and length == _FOOTER_LEN - _RECORD_HEAD.size and tail.endswith(MCAP0_MAGIC)
+
+
+def iter_messages(path: str | Path, *, topics: str | None = None) -> Iterator[RecordedMessage]:
+    """Messages in file order (= receive order), optionally only topics matching the glob ``topics``.
+
+    A complete file is read through its index; a truncated one linearly up to its last whole record.
+    """
+    if not is_complete(path):
+        channels: dict[int, Channel] = {}
+        for record in _scan(path):
+            if isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Message):
+                channel = channels.get(record.channel_id)
+                if channel is None:
+                    raise RecordingError(path, f"message on channel {record.channel_id}, which was never declared")
+                if topics is None or fnmatchcase(channel.topic, topics):
+                    yield _recorded(path, channel, record)
+        return
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        wanted = None
+        if topics is not None and summary is not None:  # let the chunk index skip chunks of other topics
+            wanted = sorted({c.topic for c in summary.channels.values() if fnmatchcase(c.topic, topics)})
+            if not wanted:
+                return
+        for _schema, channel, message in reader.iter_messages(topics=wanted, log_time_order=False):
+            if topics is None or fnmatchcase(channel.topic, topics):
+                yield _recorded(path, channel, message)
+
+
+def trajectories(path: str | Path, msg_type: str, field: str) -> dict[str, Trajectory]:
+    """``body[field]`` of every ``msg_type`` message, per source, ordered by ``seq``.
+
+    A (src, seq) heard more than once (e.g. redelivered) is one sample: the first one recorded is kept.
+    Messages without the (optional) field are skipped; if none has it, that is a mistake and raises.
+    """
+    rows: defaultdict[str, list[tuple[int, float, Any]]] = defaultdict(list)
+    seen_type = False
+    for msg in iter_messages(path):
+        env = msg.envelope
+        if env is None or env.type != msg_type:
+            continue
+        seen_type = True
+        if field in env.body:
+            rows[env.src].append((env.seq, env.t_sim, env.body[field]))
+    if seen_type and not rows:
+        raise RecordingError(path, f"no {msg_type} message has a field {field!r}")
+    out: dict[str, Trajectory] = {}
+    for src, samples in rows.items():
+        seq = np.array([s[0] for s in samples], dtype=np.int64)
+        _, first = np.unique(seq, return_index=True)  # sorted unique seqs, index of first occurrence
+        try:
+            value = np.asarray([samples[i][2] for i in first], dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise RecordingError(path, f"{msg_type}.{field} of {src} is not numeric: {exc}") from None
+        t_sim = np.array([samples[i][1] for i in first], dtype=np.float64)
+        out[src] = Trajectory(seq=seq[first], t_sim=t_sim, value=value)
+    return out
+
+
+def metadata(path: str | Path) -> dict[str, dict[str, str]]:
+    """Metadata records by name (a later record of the same name wins)."""
+    if is_complete(path):
+        with open(path, "rb") as f:
+            return {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+    return {r.name: dict(r.metadata) for r in _scan(path) if isinstance(r, Metadata)}
+
+
+def attachments(path: str | Path) -> dict[str, bytes]:
+    """Attachment contents by name (a later attachment of the same name wins)."""
+    if is_complete(path):
+        with open(path, "rb") as f:
+            return {a.name: a.data for a in make_reader(f).iter_attachments()}
+    return {r.name: r.data for r in _scan(path) if isinstance(r, Attachment)}
+
+
+def _recorded(path: str | Path, channel: Channel, message: Message) -> RecordedMessage:
+    envelope = None
+    if channel.message_encoding == MSGPACK:
+        try:
+            m = msgpack.unpackb(message.data, raw=False)
+            envelope = Envelope(m["type"], m["src"], m["seq"], float(m["t_sim"]), m["t_pub"], m["body"])
+        except Exception as exc:  # the recorder validated it, so this is a damaged file, not bad input
+            raise RecordingError(path, f"undecodable message on {channel.topic}: {exc!r}") from exc
+    return RecordedMessage(channel.topic, message.log_time, message.publish_time, envelope, bytes(message.data))
+
+
+class _Prefix:
+    """A read-only view of the first ``limit`` bytes of a file, so StreamReader ends on a record boundary."""
+
+    def __init__(self, f: io.BufferedReader, limit: int) -> None:
+        self._f, self.pos, self._limit = f, 0, limit
+
+    def read(self, n: int = -1) -> bytes:
+        n = self._limit - self.pos if n < 0 else min(n, self._limit - self.pos)
+        data = self._f.read(n)
+        self.pos += len(data)
+        return data
+
+
+def _whole_records_end(f: io.BufferedReader, size: int) -> int:
+    """Offset just past the last record that lies wholly inside the file, found from the record framing alone."""
+    pos = len(MCAP0_MAGIC)
+    while pos + _RECORD_HEAD.size <= size:
+        f.seek(pos)
+        _opcode, length = _RECORD_HEAD.unpack(f.read(_RECORD_HEAD.size))
+        if pos + _RECORD_HEAD.size + length > size:
+            break
+        pos += _RECORD_HEAD.size + length
+    return pos
+
+
+def _scan(path: str | Path) -> Iterator[McapRecord]:
+    """Every record of the whole-record prefix of a (possibly truncated) file, chunks broken up."""
+    size = os.path.getsize(path)
+    with open(path, "rb") as f:
+        if size < len(MCAP0_MAGIC):  # killed before the magic was out
+            if MCAP0_MAGIC.startswith(f.read()):
+                return
+            raise RecordingError(path, "not an MCAP file")
+        end = _whole_records_end(f, size)
+        f.seek(0)
+        prefix = _Prefix(f, end)
+        try:
+            yield from StreamReader(prefix).records  # type: ignore[arg-type]  # it only calls read()
+        except EndOfFile:
+            if prefix.pos != end:  # an EOF inside a record we measured as whole: damage, not truncation
+                raise

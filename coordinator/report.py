@@ -1,0 +1,29 @@
+"""Printing a run's summary as a short table (rich)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+
+def print_summary(summary: dict[str, Any], out: Path, console: Console | None = None) -> None:
+    console = console or Console()
+    agents = summary["agents"]
+    table = Table(title=f"{summary['run_id']} · {summary['mode']} · {summary['steps']} steps of {summary['dt']} s")
+    for col in ("agent", "pid", "state", "published", "received", "dropped", "overruns"):
+        table.add_column(col, justify="left" if col in ("agent", "state") else "right")
+    shown = agents if len(agents) <= 12 else agents[:6] + agents[-6:]
+    for a in shown:
+        dropped = sum(a["dropped"].values())
+        table.add_row(a["id"], str(a["pid"]), a["state"], str(a["published"]), str(a["received"]), str(dropped),
+                      str(a["overruns"]))
+    console.print(table)
+    rec = summary.get("recorder", {})
+    missing = sum(rec.get("missing", {}).values())
+    console.print(
+        f"{len(agents)} agents, {len({a['pid'] for a in agents})} processes, {summary['duration_s']:.2f} s wall · "
+        f"recorded {rec.get('recorded', 0)} messages, {missing} missing → {out / 'run.mcap'}, {out / 'summary.json'}"
+    )

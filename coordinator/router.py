@@ -1,0 +1,25 @@
+"""`gridswarm router`: a Zenoh router in a Python process (no zenohd ships on PyPI or Debian).
+
+For runs across hosts: agents in client mode (``bus.mode = "client"``) connect to it; it forwards between them.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+
+from gridswarm.bus import open_session
+from gridswarm.config import BusConfig
+
+
+def run_router(bus: BusConfig, ready: threading.Event | None = None) -> None:
+    """Serve until SIGINT or SIGTERM."""
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    with open_session(bus, role="router") as session:
+        print(f"router {session.zid()} listening on {', '.join(bus.listen or [bus.rendezvous])}", flush=True)
+        if ready is not None:
+            ready.set()
+        while not stop.wait(0.2):
+            pass

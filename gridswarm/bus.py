@@ -1,0 +1,89 @@
+"""Opening Zenoh sessions from a scenario's `BusConfig`, and closing them on every exit path.
+
+Default: peer mode on loopback with explicit endpoints and multicast scouting off. The coordinator (or the
+router) listens on the rendezvous endpoint; every other process connects there and learns the rest by gossip.
+``open.return_conditions`` are relaxed so `zenoh.open` returns at once instead of waiting for scouted links;
+readiness is established explicitly with liveliness tokens (see `gridswarm.runtime.join`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import socket
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Literal
+
+import zenoh
+
+from gridswarm.config import BusConfig
+from gridswarm.errors import GridswarmError
+
+Role = Literal["rendezvous", "member", "router"]
+
+
+class BusError(GridswarmError):
+    pass
+
+
+def zenoh_config(bus: BusConfig, role: Role) -> zenoh.Config:
+    """Zenoh config for one participant. ``rendezvous`` listens on the rendezvous endpoint (the coordinator in
+    peer mode); ``router`` is `gridswarm router`; ``member`` is everyone else."""
+    if bus.json5:
+        text = Path(bus.json5).read_text() if Path(bus.json5).is_file() else bus.json5
+        try:
+            conf = zenoh.Config.from_json5(text)
+        except zenoh.ZError as exc:
+            raise BusError(f"bus.json5 is not a valid Zenoh config: {exc}") from None
+    else:
+        conf = zenoh.Config()
+    if role == "router":
+        mode, listen, connect = "router", bus.listen or [bus.rendezvous], bus.connect or []
+    elif bus.mode == "client":
+        mode, listen, connect = "client", [], bus.connect or [bus.rendezvous]
+    elif role == "rendezvous":
+        mode, listen, connect = "peer", bus.listen or [bus.rendezvous], bus.connect or []
+    else:
+        mode, listen, connect = "peer", bus.listen or ["tcp/127.0.0.1:0"], bus.connect or [bus.rendezvous]
+    settings = {
+        "mode": mode,
+        "listen/endpoints": listen,
+        "connect/endpoints": connect,
+        "scouting/multicast/enabled": bus.multicast,
+        "open/return_conditions/connect_scouted": False,
+        "open/return_conditions/declares": False,
+    }
+    if mode != "router":
+        # Members must keep retrying the rendezvous while it comes up.
+        settings["connect/exit_on_failure"] = False
+    for key_path, value in settings.items():
+        if mode == "client" and key_path == "listen/endpoints":
+            continue
+        conf.insert_json5(key_path, json.dumps(value))
+    return conf
+
+
+@contextlib.contextmanager
+def open_session(bus: BusConfig, role: Role = "member") -> Iterator[zenoh.Session]:
+    """A session that is closed however the block ends. Undeclare callback subscribers before leaving the
+    block (an `Agent`/`Coordinator` does): zenoh-python can hang at interpreter exit otherwise."""
+    try:
+        session = zenoh.open(zenoh_config(bus, role))
+    except zenoh.ZError as exc:
+        raise BusError(f"cannot open a Zenoh session ({role}, {bus.mode} mode): {exc}") from None
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+def free_tcp_endpoint(host: str = "127.0.0.1") -> str:
+    """A loopback endpoint with a port free right now (the launcher's rendezvous)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return f"tcp/{host}:{s.getsockname()[1]}"
+
+
+def payload_bytes(sample: zenoh.Sample) -> bytes:
+    return sample.payload.to_bytes()

@@ -1,0 +1,166 @@
+"""Scenario TOML → validated models, with ``--set dotted.key=value`` overrides.
+
+Errors name the file, the field path and what was expected (`ConfigError`). A device family contributes its
+own parameter model under a table of its name (``[kuramoto]``), validated here too.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from gridswarm.errors import ConfigError
+from gridswarm.names import check_run_id
+
+Mode = Literal["engine", "lockstep", "realtime"]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class RunConfig(Strict):
+    name: str = Field(description="run id stem; keys are gs/<name>/…")
+    family: str = Field(description="device family of the agents, e.g. 'kuramoto'")
+    seed: int = Field(0, ge=0, description="seed of every random draw of the scenario")
+    dt: float = Field(gt=0, description="step, s of simulated time")
+    duration: float = Field(gt=0, description="simulated time, s")
+    speed: float = Field(1.0, gt=0, description="simulated seconds per wall second (real-time mode)")
+    mode: Mode = "lockstep"
+
+    _check_name = field_validator("name")(lambda v: check_run_id(v))
+
+    @property
+    def steps(self) -> int:
+        return round(self.duration / self.dt)
+
+
+class BusConfig(Strict):
+    """How sessions open. Peer mode on loopback by default: the coordinator listens on ``rendezvous``, every
+    other process connects there and gossip finds the rest; multicast scouting stays off."""
+
+    mode: Literal["peer", "client"] = "peer"
+    rendezvous: str = Field("tcp/127.0.0.1:7447", description="endpoint the coordinator (or router) listens on")
+    listen: list[str] | None = Field(None, description="own listen endpoints; default tcp/127.0.0.1:0 in peer mode")
+    connect: list[str] | None = Field(None, description="endpoints to connect to; default [rendezvous]")
+    multicast: bool = False
+    json5: str | None = Field(None, description="a Zenoh JSON5 config (file path or inline), applied first")
+
+
+class TimingConfig(Strict):
+    join_timeout_s: float = Field(30.0, gt=0, description="wait for every expected participant")
+    step_timeout_s: float = Field(20.0, gt=0, description="lockstep: wait for one step's inputs")
+    end_timeout_s: float = Field(20.0, gt=0, description="wait for closing reports")
+
+
+class RecordConfig(Strict):
+    enabled: bool = True
+    chunk_bytes: int = Field(256 * 1024, gt=0)
+    flush_s: float = Field(0.5, gt=0, description="force a chunk out at least this often")
+
+
+class TimelineEntry(Strict):
+    t: float = Field(ge=0, description="simulated time, s")
+    name: str = "set"
+    set: dict[str, float] = Field(default_factory=dict, description="references changed at t")
+
+    @field_validator("set")
+    @classmethod
+    def _finite(cls, v: dict[str, float]) -> dict[str, float]:
+        bad = [k for k, x in v.items() if not math.isfinite(x)]
+        if bad:
+            raise ValueError(f"references must be finite: {', '.join(bad)}")
+        return v
+
+
+class Scenario(Strict):
+    model_config = ConfigDict(extra="allow", frozen=True)  # extra tables are device-family parameters
+
+    run: RunConfig
+    bus: BusConfig = BusConfig()
+    timing: TimingConfig = TimingConfig()
+    record: RecordConfig = RecordConfig()
+    refs: dict[str, float] = Field(default_factory=dict, description="initial references")
+    timeline: list[TimelineEntry] = Field(default_factory=list)
+
+    source: str = Field("<memory>", exclude=True)
+    text: str = Field("", exclude=True, description="the scenario as read, for the recording")
+
+    def family_params(self) -> dict[str, Any]:
+        return dict((self.model_extra or {}).get(self.run.family, {}))
+
+    @property
+    def mode(self) -> Mode:
+        return self.run.mode
+
+
+def _parse_value(text: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text  # a bare word is a string: --set run.mode=engine
+
+
+def apply_override(data: dict[str, Any], assignment: str) -> None:
+    """Apply ``dotted.key=value`` (value in TOML syntax, or a bare string) to nested dicts."""
+    if "=" not in assignment:
+        raise ConfigError("--set", [(assignment, "expected dotted.key=value")])
+    path, _, raw = assignment.partition("=")
+    keys = path.strip().split(".")
+    node = data
+    for k in keys[:-1]:
+        child = node.setdefault(k, {})
+        if not isinstance(child, dict):
+            raise ConfigError("--set", [(path, f"{k!r} is not a table")])
+        node = child
+    node[keys[-1]] = _parse_value(raw.strip())
+
+
+def _problems(exc: ValidationError, prefix: str = "") -> list[tuple[str, str]]:
+    out = []
+    for err in exc.errors():
+        path = ".".join(str(p) for p in err["loc"])
+        expected = err["msg"]
+        if err["type"] == "extra_forbidden":
+            expected = "unknown field"
+        out.append((prefix + path, f"{expected} (got {err.get('input')!r})" if "input" in err else expected))
+    return out
+
+
+def scenario_from_dict(data: dict[str, Any], source: str = "<memory>", text: str = "") -> Scenario:
+    try:
+        scenario = Scenario.model_validate({**data, "source": source, "text": text})
+    except ValidationError as exc:
+        raise ConfigError(source, _problems(exc)) from None
+    from gridswarm.family import family  # families validate their own table
+
+    fam = family(scenario.run.family)
+    try:
+        fam.Params.model_validate(scenario.family_params())
+    except ValidationError as exc:
+        raise ConfigError(source, _problems(exc, prefix=f"{scenario.run.family}.")) from None
+    return scenario
+
+
+def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scenario:
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(str(path), [("", f"cannot read: {exc.strerror}")]) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(str(path), [("", f"not valid TOML: {exc}")]) from None
+    for assignment in overrides or []:
+        apply_override(data, assignment)
+    return scenario_from_dict(data, source=str(path), text=text)
+
+
+def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
+    """Everything a child process needs to rebuild the same scenario (JSON-safe)."""
+    return scenario.model_dump(mode="json")

@@ -1,0 +1,67 @@
+"""One exception base for the project; each subclass formats its own message.
+
+Errors are raised, not counted — except bad network input, which `gridswarm.wire` counts by design.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+
+class GridswarmError(Exception):
+    """Base of every error gridswarm raises on purpose."""
+
+
+class ConfigError(GridswarmError):
+    """A scenario file or override does not validate."""
+
+    def __init__(self, source: str, problems: Iterable[tuple[str, str]]) -> None:
+        self.source = source
+        self.problems = list(problems)
+        lines = [f"{source}: invalid scenario"]
+        lines += [f"  {path or '<root>'}: {what}" for path, what in self.problems]
+        super().__init__("\n".join(lines))
+
+
+class UnknownAgentError(GridswarmError):
+    def __init__(self, agent_id: str, known: Iterable[str]) -> None:
+        known = list(known)
+        shown = ", ".join(known[:8]) + (" …" if len(known) > 8 else "")
+        super().__init__(f"unknown agent {agent_id!r}; this scenario has: {shown}")
+
+
+class UnknownFamilyError(GridswarmError):
+    def __init__(self, family: str, known: Iterable[str]) -> None:
+        super().__init__(f"unknown device family {family!r}; known: {', '.join(sorted(known))}")
+
+
+class MissingAgentsError(GridswarmError):
+    """The coordinator (or an agent) waited for participants that never showed up."""
+
+    def __init__(self, what: str, missing: Iterable[str], timeout_s: float) -> None:
+        self.missing = sorted(missing)
+        shown = ", ".join(self.missing[:12]) + (" …" if len(self.missing) > 12 else "")
+        super().__init__(f"{what}: {len(self.missing)} missing after {timeout_s:g} s: {shown}")
+
+
+class StepTimeoutError(GridswarmError):
+    def __init__(self, step: int, waiting_for: Iterable[str], timeout_s: float) -> None:
+        self.waiting_for = sorted(waiting_for)
+        shown = ", ".join(self.waiting_for[:12])
+        super().__init__(f"step {step}: no input within {timeout_s:g} s from {shown}")
+
+
+class ProcessFailedError(GridswarmError):
+    """A process of a launched run exited badly; carries the tail of its stderr."""
+
+    def __init__(self, name: str, returncode: int | None, stderr_tail: str) -> None:
+        self.name = name
+        self.returncode = returncode
+        self.stderr_tail = stderr_tail
+        tail = "\n".join("    " + line for line in stderr_tail.rstrip().splitlines())
+        super().__init__(f"{name} exited with code {returncode}; last stderr lines:\n{tail}")
+
+
+class RunAborted(GridswarmError):
+    def __init__(self, reason: str) -> None:
+        super().__init__(f"run aborted: {reason}")

@@ -1,0 +1,70 @@
+"""Message types of the runtime itself: the coordinator's channels and every agent's status and links."""
+
+from __future__ import annotations
+
+from gridswarm.wire import Field, MessageType, register_all
+
+RUN = MessageType(
+    "coord.run",
+    {
+        "run_id": Field("str"),
+        "mode": Field("str"),
+        "epoch_ns": Field("int", lo=0, doc="wall time of step 0, ns since the Unix epoch"),
+        "seed": Field("int"),
+        "dt": Field("float", lo=0.0, doc="step, s of simulated time"),
+        "steps": Field("int", lo=0),
+        "speed": Field("float", lo=0.0, doc="simulated seconds per wall second"),
+    },
+    "The coordinator announces a run once every expected participant is ready.",
+)
+TICK = MessageType(
+    "coord.tick",
+    {
+        "k": Field("int", lo=0, doc="step index"),
+        "refs": Field("map", doc="references in force for this step"),
+    },
+    "Lockstep barrier: agents compute step k with neighbour values of step k-1.",
+)
+REF = MessageType("coord.ref", {"refs": Field("map")}, "References from the timeline (real-time mode).")
+EVENT = MessageType("coord.event", {"name": Field("str"), "refs": Field("map")}, "A timeline event.")
+STATUS = MessageType(
+    "coord.status",
+    {
+        "state": Field("str", doc="end | abort"),
+        "reason": Field("str", required=False),
+        "published_by_key": Field("map", required=False, doc="the coordinator's own count per key"),
+        "agents": Field("strs", required=False, doc="agents whose closing report the coordinator holds"),
+    },
+    "Run state changes.",
+)
+AGENT_STATUS = MessageType(
+    "agent.status",
+    {
+        "state": Field("str", doc="done | failed"),
+        "pid": Field("int"),
+        "host": Field("str"),
+        "published": Field("int", lo=0),
+        "received": Field("int", lo=0),
+        "dropped": Field("map", doc="dropped messages by reason"),
+        "overruns": Field("int", lo=0),
+        "steps": Field("int", lo=0),
+        "published_by_key": Field("map", required=False, doc="count per key, for the recorder's acknowledgement"),
+    },
+    "An agent's closing report.",
+)
+LINKS = MessageType(
+    "agent.links",
+    {
+        "src": Field("strs"),
+        "received": Field("ints", lo=0),
+        "lost": Field("ints", lo=0, doc="seq gaps"),
+        "duplicated": Field("ints", lo=0),
+        "reordered": Field("ints", lo=0),
+        "delay_p50_ms": Field("floats"),
+        "delay_p99_ms": Field("floats"),
+        "delay_max_ms": Field("floats"),
+    },
+    "Incoming link measurements, one entry per neighbour (delay = receive − t_pub).",
+)
+
+register_all([RUN, TICK, REF, EVENT, STATUS, AGENT_STATUS, LINKS])

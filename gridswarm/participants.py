@@ -1,0 +1,89 @@
+"""Who takes part in a run, and the liveliness handshake that makes the start safe.
+
+Zenoh delivers a put only to subscribers the publisher already knows. So before step 0 every participant must
+know every other's subscribers. Each participant declares its subscribers, then its *alive* token; declarations
+travel in order on a link, so seeing a peer's alive token means knowing its subscribers. Once a participant has
+seen every expected alive token it declares its *ready* token; the coordinator starts the run when all are ready.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterable
+
+import zenoh
+
+from gridswarm.config import Scenario
+from gridswarm.errors import MissingAgentsError
+from gridswarm.family import family
+from gridswarm.names import COORDINATOR, RECORDER, alive_key, alive_keys, ready_key, ready_keys, token_agent
+
+
+def expected_participants(scenario: Scenario, with_recorder: bool | None = None) -> list[str]:
+    """Every agent of the scenario, the coordinator, and the recorder when recording."""
+    ids = list(family(scenario.run.family).population(scenario).ids)
+    record = scenario.record.enabled if with_recorder is None else with_recorder
+    return ids + [COORDINATOR] + ([RECORDER] if record else [])
+
+
+class Presence:
+    """Tracks liveliness tokens under one prefix (alive or ready) for a set of expected participants."""
+
+    def __init__(self, session: zenoh.Session, run: str, expected: Iterable[str], which: str = "alive") -> None:
+        self.expected = set(expected)
+        self.present: set[str] = set()
+        self.left: set[str] = set()
+        self._cond = threading.Condition()
+        keys = alive_keys(run) if which == "alive" else ready_keys(run)
+        self._sub = session.liveliness().declare_subscriber(keys, self._on_token, history=True)
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        who = token_agent(str(sample.key_expr))
+        with self._cond:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self.present.add(who)
+            else:
+                self.present.discard(who)
+                self.left.add(who)
+            self._cond.notify_all()
+
+    def wait_all(self, timeout_s: float, what: str) -> None:
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while not self.expected <= self.present:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise MissingAgentsError(what, self.expected - self.present, timeout_s)
+                self._cond.wait(left)
+
+    def gone(self) -> set[str]:
+        """Expected participants whose token was withdrawn (process ended or lost)."""
+        with self._cond:
+            return self.left & self.expected
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
+class Membership:
+    """Holds a participant's alive and ready tokens; `join` runs the handshake of the module docstring."""
+
+    def __init__(self, session: zenoh.Session, run: str, me: str, expected: Iterable[str]) -> None:
+        self.session = session
+        self.run = run
+        self.me = me
+        self.alive = Presence(session, run, expected, "alive")
+        self._tokens: list[zenoh.LivelinessToken] = []
+
+    def join(self, timeout_s: float) -> None:
+        """Call after declaring every subscriber this participant needs."""
+        self._tokens.append(self.session.liveliness().declare_token(alive_key(self.run, self.me)))
+        self.alive.wait_all(timeout_s, f"{self.me} waiting for participants")
+        self._tokens.append(self.session.liveliness().declare_token(ready_key(self.run, self.me)))
+
+    def close(self) -> None:
+        self.alive.close()
+        for token in reversed(self._tokens):
+            token.undeclare()
+        self._tokens.clear()

@@ -1,0 +1,274 @@
+"""The wire: msgpack envelopes, their message types, and validation that counts instead of raising.
+
+Envelope (DESIGN.md §2): ``v`` schema version, ``type``, ``src`` agent id, ``seq``, ``t_sim`` (s of simulated
+time), ``t_pub`` (wall publish time, integer ns), ``body``. A body is a map whose fields a `MessageType`
+declares; the same declaration yields the JSON schema the recorder stores in MCAP.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter, defaultdict
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Any
+
+import msgpack
+
+SCHEMA_VERSION = 1
+MAX_PAYLOAD_BYTES = 64 * 1024
+_T_PUB_MAX = 2**63 - 1
+
+
+class Drop(StrEnum):
+    """Why an incoming message was dropped. The value is what summaries print."""
+
+    OVERSIZE = "oversize"
+    MALFORMED = "malformed"
+    VERSION = "schema_version"
+    ENVELOPE = "bad_envelope"
+    UNKNOWN_TYPE = "unknown_type"
+    BODY = "bad_body"
+    NON_FINITE = "non_finite"
+    RANGE = "out_of_range"
+    UNKNOWN_SOURCE = "unknown_source"
+    SRC_MISMATCH = "src_mismatch"
+    DUPLICATE = "duplicate"
+
+
+class Rejected(Exception):
+    """Internal: raised by decoding, caught by `Inbox`; never reaches an agent's loop."""
+
+    def __init__(self, reason: Drop, detail: str = "") -> None:
+        super().__init__(f"{reason.value}: {detail}")
+        self.reason = reason
+        self.detail = detail
+
+
+_JSON_TYPE = {"float": "number", "int": "integer", "str": "string", "map": "object"}
+
+
+@dataclass(frozen=True)
+class Field:
+    """One body field. ``kind``: float | int | str | floats | ints | strs | map (str → finite float) | any."""
+
+    kind: str
+    lo: float | None = None
+    hi: float | None = None
+    required: bool = True
+    doc: str = ""
+
+    def json_schema(self) -> dict[str, Any]:
+        if self.kind in ("floats", "ints", "strs"):
+            item = {"floats": "number", "ints": "integer", "strs": "string"}[self.kind]
+            out: dict[str, Any] = {"type": "array", "items": {"type": item}}
+        elif self.kind == "any":
+            out = {}
+        else:
+            out = {"type": _JSON_TYPE[self.kind]}
+        if self.kind == "map":
+            out["additionalProperties"] = {"type": "number"}
+        target = out["items"] if self.kind in ("floats", "ints") else out
+        if self.lo is not None and self.kind in ("float", "int", "floats", "ints"):
+            target["minimum"] = self.lo
+        if self.hi is not None and self.kind in ("float", "int", "floats", "ints"):
+            target["maximum"] = self.hi
+        if self.doc:
+            out["description"] = self.doc
+        return out
+
+
+def _check_number(name: str, value: Any, spec: Field, integer: bool) -> None:
+    if isinstance(value, bool) or not isinstance(value, int if integer else (int, float)):
+        raise Rejected(Drop.BODY, f"{name} must be {'an integer' if integer else 'a number'}")
+    if not integer and not math.isfinite(value):
+        raise Rejected(Drop.NON_FINITE, name)
+    if (spec.lo is not None and value < spec.lo) or (spec.hi is not None and value > spec.hi):
+        raise Rejected(Drop.RANGE, f"{name}={value!r} outside [{spec.lo}, {spec.hi}]")
+
+
+def _check_field(name: str, value: Any, spec: Field) -> None:
+    kind = spec.kind
+    if kind == "float" or kind == "int":
+        _check_number(name, value, spec, kind == "int")
+    elif kind == "str":
+        if not isinstance(value, str):
+            raise Rejected(Drop.BODY, f"{name} must be a string")
+    elif kind in ("floats", "ints"):
+        if not isinstance(value, list):
+            raise Rejected(Drop.BODY, f"{name} must be an array")
+        for i, item in enumerate(value):
+            _check_number(f"{name}[{i}]", item, spec, kind == "ints")
+    elif kind == "strs":
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise Rejected(Drop.BODY, f"{name} must be an array of strings")
+    elif kind == "map":
+        if not isinstance(value, dict):
+            raise Rejected(Drop.BODY, f"{name} must be a map")
+        for k, v in value.items():
+            if not isinstance(k, str):
+                raise Rejected(Drop.BODY, f"{name} keys must be strings")
+            _check_number(f"{name}.{k}", v, spec, False)
+
+
+@dataclass(frozen=True)
+class MessageType:
+    """A named body layout, e.g. ``kuramoto.state`` with a ``phase`` field."""
+
+    name: str
+    fields: Mapping[str, Field]
+    doc: str = ""
+
+    def check(self, body: Any) -> None:
+        if not isinstance(body, dict):
+            raise Rejected(Drop.BODY, "body must be a map")
+        for name, spec in self.fields.items():
+            if name not in body:
+                if spec.required:
+                    raise Rejected(Drop.BODY, f"missing field {name}")
+                continue
+            _check_field(name, body[name], spec)
+
+    def json_schema(self) -> dict[str, Any]:
+        envelope = {
+            "v": {"type": "integer", "const": SCHEMA_VERSION},
+            "type": {"type": "string", "const": self.name},
+            "src": {"type": "string"},
+            "seq": {"type": "integer", "minimum": 0},
+            "t_sim": {"type": "number", "description": "simulated time, s"},
+            "t_pub": {"type": "integer", "description": "wall publish time, ns since the Unix epoch"},
+            "body": {
+                "type": "object",
+                "properties": {n: f.json_schema() for n, f in self.fields.items()},
+                "required": [n for n, f in self.fields.items() if f.required],
+            },
+        }
+        return {
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": self.name,
+            "description": self.doc,
+            "type": "object",
+            "properties": envelope,
+            "required": list(envelope),
+        }
+
+
+_TYPES: dict[str, MessageType] = {}
+
+
+def register(message_type: MessageType) -> MessageType:
+    """Make a message type known to decoding (idempotent for the same declaration)."""
+    existing = _TYPES.get(message_type.name)
+    if existing is not None and existing != message_type:
+        raise ValueError(f"message type {message_type.name!r} is already registered differently")
+    _TYPES[message_type.name] = message_type
+    return message_type
+
+
+def message_type(name: str) -> MessageType:
+    return _TYPES[name]
+
+
+def message_types() -> dict[str, MessageType]:
+    return dict(_TYPES)
+
+
+@dataclass(frozen=True, slots=True)
+class Envelope:
+    type: str
+    src: str
+    seq: int
+    t_sim: float
+    t_pub: int
+    body: dict[str, Any]
+
+
+def encode(type_: str, src: str, seq: int, t_sim: float, body: Mapping[str, Any], t_pub: int | None = None) -> bytes:
+    return msgpack.packb(
+        {
+            "v": SCHEMA_VERSION,
+            "type": type_,
+            "src": src,
+            "seq": seq,
+            "t_sim": t_sim,
+            "t_pub": time.time_ns() if t_pub is None else t_pub,
+            "body": body,
+        },
+        use_bin_type=True,
+    )
+
+
+def decode(payload: bytes, max_bytes: int = MAX_PAYLOAD_BYTES) -> Envelope:
+    """Decode and validate one message; raises `Rejected` with the reason."""
+    if len(payload) > max_bytes:
+        raise Rejected(Drop.OVERSIZE, f"{len(payload)} bytes > {max_bytes}")
+    try:
+        msg = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+    except Exception as exc:  # msgpack raises several unrelated types for garbage
+        raise Rejected(Drop.MALFORMED, type(exc).__name__) from None
+    if not isinstance(msg, dict):
+        raise Rejected(Drop.MALFORMED, "not a map")
+    if msg.get("v") != SCHEMA_VERSION:
+        raise Rejected(Drop.VERSION, repr(msg.get("v")))
+    try:
+        type_, src, seq, t_sim, t_pub, body = (
+            msg["type"], msg["src"], msg["seq"], msg["t_sim"], msg["t_pub"], msg["body"]
+        )
+    except KeyError as exc:
+        raise Rejected(Drop.ENVELOPE, f"missing {exc.args[0]}") from None
+    if not isinstance(type_, str) or not isinstance(src, str):
+        raise Rejected(Drop.ENVELOPE, "type and src must be strings")
+    if isinstance(seq, bool) or not isinstance(seq, int) or seq < 0:
+        raise Rejected(Drop.ENVELOPE, "seq must be a non-negative integer")
+    if isinstance(t_pub, bool) or not isinstance(t_pub, int) or not 0 <= t_pub <= _T_PUB_MAX:
+        raise Rejected(Drop.ENVELOPE, "t_pub must be integer ns")
+    if isinstance(t_sim, bool) or not isinstance(t_sim, (int, float)):
+        raise Rejected(Drop.ENVELOPE, "t_sim must be a number")
+    if not math.isfinite(t_sim):
+        raise Rejected(Drop.NON_FINITE, "t_sim")
+    spec = _TYPES.get(type_)
+    if spec is None:
+        raise Rejected(Drop.UNKNOWN_TYPE, type_)
+    spec.check(body)
+    return Envelope(type_, src, seq, float(t_sim), t_pub, body)
+
+
+@dataclass
+class DropCounter:
+    """Dropped messages per source and reason; each (source, reason) is logged once."""
+
+    by_source: defaultdict[str, Counter[str]] = field(default_factory=lambda: defaultdict(Counter))
+    log: Any = None  # a callable(str) or None
+    _logged: set[tuple[str, str]] = field(default_factory=set)
+
+    def count(self, source: str, reason: Drop, detail: str = "") -> None:
+        self.by_source[source][reason.value] += 1
+        if self.log is not None and (source, reason.value) not in self._logged:
+            self._logged.add((source, reason.value))
+            self.log(f"dropping messages from {source}: {reason.value} ({detail}); further ones counted silently")
+
+    def by_reason(self) -> dict[str, int]:
+        total: Counter[str] = Counter()
+        for counts in self.by_source.values():
+            total.update(counts)
+        return dict(total)
+
+    def total(self) -> int:
+        return sum(self.by_reason().values())
+
+
+def source_of(payload: bytes) -> str:
+    """Best-effort ``src`` of a payload that failed validation, for counting."""
+    try:
+        msg = msgpack.unpackb(payload, raw=False)
+        src = msg.get("src") if isinstance(msg, dict) else None
+        return src if isinstance(src, str) and len(src) < 64 else "?"
+    except Exception:
+        return "?"
+
+
+def register_all(types: Iterable[MessageType]) -> None:
+    for t in types:
+        register(t)
