@@ -106,3 +106,6 @@ class KuramotoFamily:
 
     def fields(self, x: Array, p: Mapping[str, Array]) -> dict[str, Array]:
         return {"phase": x, "omega": p["omega"]}
+
+
+FAMILY = KuramotoFamily()

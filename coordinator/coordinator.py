@@ -45,6 +45,7 @@ class Coordinator:
         self._declared: list[Any] = []
         self.ticks = 0
         self.wall_s = 0.0
+        self._t_open = time.monotonic()
 
     def __enter__(self) -> Coordinator:
         s, run, fam = self.session, self.run, family(self.scenario.run.family)
@@ -110,6 +111,7 @@ class Coordinator:
         self.ready.wait_all(timing.join_timeout_s, "coordinator waiting for ready participants")
         run = self.scenario.run
         lead = REALTIME_LEAD_S if self.scenario.mode == "realtime" else 0.0
+        print(f"coordinator: {len(self.agents)} agents ready after {time.monotonic() - self._t_open:.2f} s", flush=True)
         info = {
             "run_id": self.run, "mode": self.scenario.mode, "epoch_ns": time.time_ns() + int(lead * 1e9),
             "seed": run.seed, "dt": run.dt, "steps": run.steps, "speed": run.speed,

@@ -13,6 +13,7 @@ import json
 import os
 import secrets
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -56,7 +57,7 @@ def resolve(path: str | Path, mode: Mode | None, overrides: list[str] | None) ->
     if mode is not None:
         apply_override(data, f"run.mode={mode}")
     apply_override(data, f"run.name={new_run_id(base.run.name)}")
-    if base.bus.rendezvous == BusConfig().rendezvous and not any(o.startswith("bus.") for o in overrides or []):
+    if base.bus.rendezvous == BusConfig().rendezvous and not any(o.startswith("bus.rendezvous") for o in overrides or []):
         data["bus"]["rendezvous"] = free_tcp_endpoint()  # several runs may share a machine
     text = tomli_w.dumps(_without_none(data))
     from gridswarm.config import scenario_from_dict
@@ -103,7 +104,8 @@ class Swarm:
     def start(self) -> None:
         sc, scen = self.scenario, str(self.scenario_file)
         if sc.bus.mode == "client":
-            self.spawn("router", "router", "--scenario", scen)
+            router = self.spawn("router", "router", "--scenario", scen)
+            _wait_listening(router, sc.bus.rendezvous, sc.timing.join_timeout_s)  # clients fail to open without it
         self.spawn("coordinator", "coordinator", "--scenario", scen, "--out", str(self.out))
         if sc.record.enabled:
             self.spawn("recorder", "record", "--scenario", scen, "--out", str(self.out))
@@ -143,6 +145,21 @@ class Swarm:
             _wait_all(alive, GRACE_S)
         for c in self.children:
             c.log.close()
+
+
+def _wait_listening(child: Child, endpoint: str, timeout_s: float) -> None:
+    """Until ``tcp/host:port`` accepts connections (the router is up)."""
+    host, _, port = endpoint.removeprefix("tcp/").rpartition(":")
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if child.proc.poll() is not None:
+            raise ProcessFailedError(child.name, child.proc.returncode, child.tail())
+        try:
+            socket.create_connection((host.strip("[]"), int(port)), timeout=0.5).close()
+            return
+        except OSError:
+            time.sleep(0.05)
+    raise RunAborted(f"{child.name} did not listen on {endpoint} within {timeout_s:g} s")
 
 
 def _signal(proc: subprocess.Popen[bytes], sig: signal.Signals) -> None:

@@ -8,8 +8,10 @@ Durability: a chunk is written and handed to the OS once it reaches ``chunk_byte
 since the previous one, so a kill -9 loses at most about ``flush_s`` of messages and the rest stays readable.
 
 Threads and signals: `add` may be called from subscriber threads while the main thread calls `finish`; a lock
-serialises them. A signal handler should only set a flag (or raise) and leave `finish` to the main flow; if it
-calls `finish` itself while this thread is inside `add`, the finish is deferred to the end of that `add`.
+serialises them. A SIGTERM/SIGINT handler should best set a flag and let the main flow call `finish`. If it calls
+`finish` itself while this thread is inside `add`, the finish is deferred to the end of that `add`. If it raises,
+the exception may land inside mcap's writer and leave it half-updated; the recorder then writes nothing more and
+`finish` only closes the file, which then reads like a killed one (state "broken": all but the open chunk).
 """
 
 from __future__ import annotations
@@ -63,7 +65,7 @@ class McapRecorder:
         self._flush_s = flush_s  # s of wall time
         self._pending_metadata = [(name, _check_metadata(path, name, data)) for name, data in (metadata or {}).items()]
         self._attachments = list(attachments or [])
-        self._state = "new"  # new → open → finished
+        self._state = "new"  # new → open → finished | broken (closed without a footer)
         self._lock = threading.RLock()  # reentrant so a signal handler on a thread inside add() cannot deadlock
         self._busy = False
         self._finish_deferred = False
@@ -74,7 +76,7 @@ class McapRecorder:
         self._per_key: Counter[str] = Counter()
         self._rejected: Counter[str] = Counter()
         self._bytes = 0
-        self._late = 0
+        self._dropped = 0  # add() after finish, or after the writer broke
         self._chunk_end = 0  # file offset after the last chunk written
         self._chunk_time = 0.0  # monotonic s of the last chunk written
 
@@ -103,7 +105,7 @@ class McapRecorder:
                     self._writer.add_attachment(0, now, name, media_type, data)
                 self._file.flush()  # the header must be on disk before any chunk can be useful
             except BaseException:
-                self._state = "finished"
+                self._state = "broken"
                 self._file.close()
                 raise
             self._pending_metadata.clear()
@@ -120,31 +122,35 @@ class McapRecorder:
             self._finish()
 
     def _finish(self) -> None:
-        if self._state == "finished":
-            return
-        state, self._state = self._state, "finished"
-        if state == "new":
-            return
-        assert self._writer is not None and self._file is not None
+        if self._state in ("new", "open"):
+            self._state = "finished" if self._file is None else self._close(self._file, self._writer)
+
+    def _close(self, file: IO[bytes], writer: Writer | None) -> str:
+        """Footer and summary if the writer is sound; else just what is on disk up to the last whole record."""
         try:
-            self._writer.finish()
-            self._chunk_end = self._file.tell()
+            if writer is None:
+                return "broken"
+            writer.finish()
+            return "finished"
         finally:
-            self._file.close()
+            self._chunk_end = file.tell()
+            file.close()
 
     # writing ----------------------------------------------------------------------------------------------------
     def add(self, key: str, payload: bytes, log_time_ns: int) -> bool:
         """Store one payload heard on ``key`` at ``log_time_ns`` (receive time, ns since the Unix epoch).
 
         Returns True if it was a valid envelope; an invalid one is stored on ``key#rejected`` and counted by
-        reason. After `finish` (messages still arriving during shutdown) it is dropped, counted as late.
+        reason. After `finish` (messages still arriving during shutdown) it is dropped and counted.
         """
         if isinstance(log_time_ns, bool) or not isinstance(log_time_ns, int) or not 0 <= log_time_ns <= _UINT64:
             raise RecordingError(self.path, f"log_time_ns must be integer ns since the epoch, got {log_time_ns!r}")
+        if self._state == "new":
+            raise RecordingError(self.path, "add() before start(): use the recorder as a context manager")
         payload = bytes(payload)
         with self._writing() as writer:
             if writer is None:
-                self._late += 1
+                self._dropped += 1
                 return False
             try:
                 env = decode(payload)
@@ -171,8 +177,11 @@ class McapRecorder:
                 self._flush_chunk(writer)
 
     def flush_if_due(self) -> bool:
-        """Flush if ``flush_s`` has passed since the last chunk; call it from an idle loop, since `add` only checks
-        the clock when a message arrives and a quiet spell would otherwise leave the open chunk in memory."""
+        """Flush if ``flush_s`` has passed since the last chunk; True if it did.
+
+        `add` only looks at the clock when a message arrives, so an idle loop should call this: otherwise a quiet
+        spell would keep the open chunk in memory, where a kill would lose it.
+        """
         with self._writing() as writer:
             if writer is None or time.monotonic() - self._chunk_time < self._flush_s:
                 return False
@@ -186,31 +195,41 @@ class McapRecorder:
             if self._state == "new":
                 self._pending_metadata.append((name, data))
             elif writer is None:
-                raise RecordingError(self.path, f"add_metadata({name!r}) after finish()")
+                raise RecordingError(self.path, f"add_metadata({name!r}) on a {self._public_state()} recorder")
             else:
                 writer.add_metadata(name, data)
                 self._flush_chunk(writer)  # a closing summary is worth a chunk boundary: make it durable now
 
     def stats(self) -> dict[str, Any]:
-        """Counts so far: valid messages per key and in total, rejected by reason, payload and file bytes."""
+        """Counts so far: valid messages per key and in total, rejected by reason, dropped after the end, bytes of
+        payload and of file, and the state (new, open, finished, or broken: closed without a footer)."""
         with self._lock:
             return {
                 "messages": dict(self._per_key),
                 "total": sum(self._per_key.values()),
                 "rejected": dict(self._rejected),
-                "late": self._late,
+                "dropped": self._dropped,
+                "state": self._public_state(),
                 "bytes": self._bytes,
                 "file_bytes": self._file.tell() if self._state == "open" and self._file else self._chunk_end,
             }
 
     # internals --------------------------------------------------------------------------------------------------
+    def _public_state(self) -> str:
+        return "broken" if self._state == "open" and self._writer is None else self._state
+
     @contextmanager
     def _writing(self) -> Iterator[Writer | None]:
         """Hold the lock around a write; yields None once finished. Runs a finish deferred by a signal handler."""
         with self._lock:
             self._busy = True
+            writer = self._writer if self._state == "open" else None
             try:
-                yield self._writer if self._state == "open" else None
+                yield writer
+            except BaseException:
+                if writer is not None:  # an exception (or a raising signal handler) inside the writer: stop using it
+                    self._writer = None
+                raise
             finally:
                 self._busy = False
                 if self._finish_deferred:

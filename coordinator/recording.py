@@ -115,7 +115,7 @@ def iter_messages(path: str | Path, *, topics: str | None = None) -> Iterator[Re
                     yield _recorded(path, channel, record)
         return
     with open(path, "rb") as f:
-        reader = make_reader(f)
+        reader = make_reader(f, validate_crcs=True)
         summary = reader.get_summary()
         wanted = None
         if topics is not None and summary is not None:  # let the chunk index skip chunks of other topics
@@ -221,7 +221,7 @@ def _scan(path: str | Path) -> Iterator[McapRecord]:
         f.seek(0)
         prefix = _Prefix(f, end)
         try:
-            yield from StreamReader(prefix).records  # type: ignore[arg-type]  # it only calls read()
+            yield from StreamReader(prefix, validate_crcs=True).records  # type: ignore[arg-type]  # it only calls read()
         except EndOfFile:
             if prefix.pos != end:  # an EOF inside a record we measured as whole: damage, not truncation
                 raise

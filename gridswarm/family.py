@@ -9,6 +9,8 @@ to the last bit.
 from __future__ import annotations
 
 import importlib
+import importlib.util
+import pkgutil
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol
@@ -87,24 +89,32 @@ class Family(Protocol):
         ...
 
 
-_FAMILIES: dict[str, str] = {
-    "kuramoto": "gridswarm.agents.kuramoto:KuramotoFamily",
-}
 _LOADED: dict[str, Family] = {}
 
 
-def family(name: str) -> Family:
-    """The family called ``name``, imported on first use."""
-    if name not in _LOADED:
-        if name not in _FAMILIES:
-            raise UnknownFamilyError(name, _FAMILIES)
-        module, _, attr = _FAMILIES[name].partition(":")
-        _LOADED[name] = getattr(importlib.import_module(module), attr)()
-    return _LOADED[name]
-
-
 def families() -> list[str]:
-    return sorted(_FAMILIES)
+    """Families are found by convention: a module ``gridswarm.agents.<name>`` defining ``FAMILY``."""
+    import gridswarm.agents as package
+
+    names = []
+    for info in pkgutil.iter_modules(package.__path__):
+        if not info.name.startswith("_") and not info.ispkg:
+            module = importlib.import_module(f"{package.__name__}.{info.name}")
+            if getattr(module, "FAMILY", None) is not None:
+                names.append(module.FAMILY.name)
+    return sorted(names)
+
+
+def family(name: str) -> Family:
+    """The family called ``name`` (``gridswarm.agents.<name>.FAMILY``), imported on first use."""
+    if name not in _LOADED:
+        if not name.isidentifier() or importlib.util.find_spec(f"gridswarm.agents.{name}") is None:
+            raise UnknownFamilyError(name, families())
+        fam = getattr(importlib.import_module(f"gridswarm.agents.{name}"), "FAMILY", None)
+        if fam is None:
+            raise UnknownFamilyError(name, families())
+        _LOADED[name] = fam
+    return _LOADED[name]
 
 
 def body_of(fam: Family, x: Array, p: Mapping[str, Array]) -> list[dict[str, Any]]:

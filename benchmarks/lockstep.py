@@ -1,0 +1,215 @@
+"""Lockstep ms/step: gridswarm against a bare-Zenoh floor running the same Kuramoto workload, in one run.
+
+For each N (all-to-all Kuramoto, scenarios/kuramoto.toml): one step = the coordinator publishes tick k, each of
+N agent processes takes one RK4 step from the others' phases of step k−1 and publishes its phase, the
+coordinator waits for all N. Measured over the stepping phase only (ticks 0…steps), not start-up or join:
+
+* framework — `gridswarm.coordinator.launcher` runs the scenario; the coordinator's ``duration_s`` (stepping,
+  plus the closing reports, a few ms) over ``steps``;
+* floor — `_floor_agent.py` processes and a coordinator in this process: plain peer sessions on loopback
+  (one listening hub, multicast off, like `gridswarm.bus`), msgpack maps, the model's own `rk4_step`; no
+  envelope, validation, link statistics or supervision. Its final phases are checked against a vectorised
+  run of the same steps, so the floor provably does the same work.
+
+The recorder is an observer off the barrier's critical path and the floor has none, so it is left out unless
+``--record`` (then it competes for the same 2 cores, and the figure includes MCAP writing).
+"""
+
+from __future__ import annotations
+
+import secrets
+import statistics
+import tempfile
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import msgpack
+import numpy as np
+import zenoh
+from _common import HERE, Roll, bare_config, children, free_endpoint, machine, read_json_line, spawn, table
+
+from gridswarm.agents.kuramoto import rk4_step
+from gridswarm.config import Scenario, load_scenario
+from gridswarm.family import family
+from gridswarm.timeline import step_refs
+
+SCENARIO = HERE.parent / "scenarios" / "kuramoto.toml"
+STEPS = {4: 300, 16: 300, 64: 150}  # per N; the same for framework and floor
+GOAL = 1.5  # framework / floor, at most
+TIMEOUT_S = 120.0
+
+
+@dataclass(frozen=True)
+class Workload:
+    """One N of the benchmark, taken from the scenario so both sides run identical numbers."""
+
+    n: int
+    steps: int
+    dt: float
+    omega: np.ndarray  # (n,) rad/s
+    phase0: np.ndarray  # (n,) rad
+    weight: np.ndarray  # (n, n) a_ij
+    coupling: list[float]  # K of tick k, rad/s, k = 0…steps
+
+    @classmethod
+    def of(cls, n: int, steps: int, overrides: list[str]) -> tuple[Workload, Scenario]:
+        scenario = load_scenario(SCENARIO, overrides)
+        pop = family("kuramoto").population(scenario)
+        k0 = float(pop.params["coupling"][0])
+        coupling = [step_refs(scenario, k).get("K", k0) for k in range(steps + 1)]
+        return cls(n, steps, scenario.run.dt, pop.params["omega"], pop.x0, pop.params["weight"], coupling), scenario
+
+    def reference(self) -> np.ndarray:
+        """Final phases of all N rows stepped at once (what the in-process engine does)."""
+        x = self.phase0.copy()
+        for k in range(1, self.steps + 1):
+            u = np.broadcast_to(x, (self.n, self.n))
+            x = rk4_step(x, u, self.weight, self.omega, self.coupling[k] / self.n, self.dt)
+        return x
+
+
+def overrides(n: int, steps: int, dt: float, record: bool) -> list[str]:
+    return [f"kuramoto.n={n}", f"run.duration={steps * dt!r}", f"record.enabled={str(record).lower()}"]
+
+
+# -- framework -----------------------------------------------------------------------------------------------
+def run_framework(n: int, steps: int, dt: float, record: bool) -> dict[str, Any]:
+    from gridswarm.coordinator.launcher import launch, resolve
+
+    scenario = resolve(SCENARIO, "lockstep", overrides(n, steps, dt, record))
+    assert scenario.run.steps == steps
+    with tempfile.TemporaryDirectory(prefix="gs-bench-") as out:
+        t0 = time.perf_counter()
+        summary = launch(scenario, Path(out), timeout_s=TIMEOUT_S * 3)
+        total = time.perf_counter() - t0
+    bad = [a["id"] for a in summary["agents"] if a["state"] != "done" or a["steps"] != steps]
+    if summary["state"] != "done" or bad:
+        raise RuntimeError(f"gridswarm run failed: {summary['state']} {summary.get('reason', '')} {bad}")
+    dropped = sum(sum(a["dropped"].values()) for a in summary["agents"])
+    return {"ms_per_step": 1e3 * summary["duration_s"] / steps, "stepping_s": summary["duration_s"],
+            "total_s": round(total, 2), "dropped": dropped}
+
+
+# -- floor ---------------------------------------------------------------------------------------------------
+class FloorCoordinator:
+    """Counts the N states of each step; the loop publishes the next tick when one is complete."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.count: dict[int, int] = {}
+        self._cond = threading.Condition()
+
+    def on_state(self, sample: zenoh.Sample) -> None:
+        k = msgpack.unpackb(sample.payload.to_bytes())["k"]
+        with self._cond:
+            self.count[k] = self.count.get(k, 0) + 1
+            if self.count[k] == self.n:
+                self._cond.notify_all()
+
+    def wait(self, k: int, timeout_s: float) -> None:
+        with self._cond:
+            if not self._cond.wait_for(lambda: self.count.get(k, 0) == self.n, timeout_s):
+                raise TimeoutError(f"floor: step {k} incomplete after {timeout_s:g} s")
+
+
+def run_floor(w: Workload) -> dict[str, Any]:
+    hub, run = free_endpoint(), f"floor{w.n}-{secrets.token_hex(3)}"
+    coord = FloorCoordinator(w.n)
+    t_start = time.perf_counter()
+    with children() as procs, zenoh.open(bare_config(hub, listening=True)) as session:
+        sub = session.declare_subscriber(f"bench/{run}/state/*", coord.on_state)
+        tick, end = session.declare_publisher(f"bench/{run}/tick"), session.declare_publisher(f"bench/{run}/end")
+        ready = Roll(session, f"bench/{run}/ready")
+        token = session.liveliness().declare_token(f"bench/{run}/alive/coord")
+        for i in range(w.n):
+            args = ["--hub", hub, "--run", run, "--index", str(i), "--n", str(w.n), "--steps", str(w.steps),
+                    "--dt", repr(w.dt), "--omega", repr(float(w.omega[i])), "--phase0", repr(float(w.phase0[i])),
+                    "--timeout", str(TIMEOUT_S)]
+            procs.append(spawn("_floor_agent.py", args))
+        ready.wait({str(i) for i in range(w.n)}, TIMEOUT_S)
+        t0 = time.perf_counter()
+        for k in range(w.steps + 1):
+            tick.put(msgpack.packb({"k": k, "K": w.coupling[k]}))
+            coord.wait(k, TIMEOUT_S)
+        stepping = time.perf_counter() - t0
+        end.put(b"")
+        finals = [read_json_line(p.stdout, f"floor agent {i}") for i, p in enumerate(procs)]
+        for p in procs:
+            p.wait(TIMEOUT_S)
+        for entity in (ready, token, end, tick, sub):
+            (entity.close if isinstance(entity, Roll) else entity.undeclare)()
+    phases = np.array([f["phase"] for f in sorted(finals, key=lambda f: f["index"])])
+    error = float(np.max(np.abs(np.angle(np.exp(1j * (phases - w.reference()))))))
+    if error > 1e-9:
+        raise RuntimeError(f"floor diverged from the reference run: max phase error {error:.3g} rad")
+    return {"ms_per_step": 1e3 * stepping / w.steps, "stepping_s": round(stepping, 4),
+            "total_s": round(time.perf_counter() - t_start, 2), "max_phase_error_rad": error}
+
+
+# -- the benchmark -------------------------------------------------------------------------------------------
+def benchmark(sizes: list[int], steps: dict[int, int], record: bool, repeat: int, log) -> dict[str, Any]:
+    results = []
+    for n in sizes:
+        w, _ = Workload.of(n, steps[n], overrides(n, steps[n], load_scenario(SCENARIO).run.dt, record))
+        floors, frames = [], []
+        for r in range(repeat):  # interleaved so drift in machine load hits both sides alike
+            floors.append(run_floor(w))
+            log(f"N={n} run {r + 1}/{repeat}: floor {floors[-1]['ms_per_step']:.2f} ms/step")
+            frames.append(run_framework(n, w.steps, w.dt, record))
+            log(f"N={n} run {r + 1}/{repeat}: gridswarm {frames[-1]['ms_per_step']:.2f} ms/step")
+        fw = statistics.median(f["ms_per_step"] for f in frames)
+        fl = statistics.median(f["ms_per_step"] for f in floors)
+        results.append({
+            "n": n, "steps": w.steps, "framework_ms_per_step": round(fw, 3), "floor_ms_per_step": round(fl, 3),
+            "ratio": round(fw / fl, 3), "meets_goal": fw / fl <= GOAL,
+            "framework_runs_ms": [round(f["ms_per_step"], 3) for f in frames],
+            "floor_runs_ms": [round(f["ms_per_step"], 3) for f in floors],
+            "framework_dropped": sum(f["dropped"] for f in frames),
+            "floor_max_phase_error_rad": max(f["max_phase_error_rad"] for f in floors),
+            "wall_s": round(sum(f["total_s"] for f in frames + floors), 1),
+        })
+    return {
+        "benchmark": "lockstep", "unit": "ms/step", "goal": f"framework/floor <= {GOAL}", "recorder": record,
+        "repeat": repeat, "statistic": "median", "machine": machine(), "results": results,
+        "ratios": {str(r["n"]): r["ratio"] for r in results},
+    }
+
+
+def print_report(rep: dict[str, Any]) -> None:
+    rows = [(r["n"], r["steps"], f"{r['framework_ms_per_step']:.2f}", f"{r['floor_ms_per_step']:.2f}",
+             f"{r['ratio']:.2f}x", "yes" if r["meets_goal"] else "NO") for r in rep["results"]]
+    print(f"lockstep Kuramoto, all-to-all; recorder {'included' if rep['recorder'] else 'excluded'}; "
+          f"median of {rep['repeat']} run(s); stepping phase only")
+    print(table(["N", "steps", "gridswarm ms/step", "bare zenoh ms/step", "ratio", f"<= {GOAL}x"], rows))
+
+
+if __name__ == "__main__":
+    import argparse
+    import json
+    import sys
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    ap.add_argument("--sizes", type=int, nargs="+", default=list(STEPS), help="agent counts N (default 4 16 64)")
+    ap.add_argument("--steps", type=int, help="steps for every N (default 300 for N <= 16, 150 above)")
+    ap.add_argument("--repeat", type=int, default=1, help="runs per side and N; the median is reported")
+    ap.add_argument("--record", action="store_true", help="run gridswarm with its recorder (default: without)")
+    ap.add_argument("--quick", action="store_true", help="N = 4 only, 30 steps (smoke test)")
+    ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    a = ap.parse_args()
+    sizes = [4] if a.quick else a.sizes
+    n_steps = {n: a.steps or (30 if a.quick else STEPS.get(n, 300 if n <= 16 else 150)) for n in sizes}
+    quiet = a.json
+
+    def log(text: str) -> None:
+        if not quiet:
+            print(text, file=sys.stderr, flush=True)
+
+    report = benchmark(sizes, n_steps, a.record, a.repeat, log)
+    if a.json:
+        print(json.dumps(report))
+    else:
+        print_report(report)

@@ -1,0 +1,60 @@
+"""Scenario loading: overrides, and errors that name the file, the field path and what was expected."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from gridswarm.config import load_scenario
+from gridswarm.errors import ConfigError
+from gridswarm.timeline import refs_at, step_refs
+
+pytestmark = pytest.mark.timeout(30)
+
+
+def test_shipped_scenario_loads(kuramoto: Path) -> None:
+    sc = load_scenario(kuramoto)
+    assert sc.run.family == "kuramoto" and sc.run.steps == 400 and sc.bus.mode == "peer"
+    assert "[kuramoto]" in sc.text
+
+
+def test_overrides_take_toml_values_and_bare_words(kuramoto: Path) -> None:
+    sc = load_scenario(kuramoto, ["run.seed=11", "run.mode=engine", "kuramoto.n=5", "timing.join_timeout_s=3.5"])
+    assert (sc.run.seed, sc.run.mode, sc.family_params()["n"], sc.timing.join_timeout_s) == (11, "engine", 5, 3.5)
+
+
+@pytest.mark.parametrize(
+    ("override", "path", "words"),
+    [
+        ("run.dt=-1", "run.dt", "greater than 0"),
+        ("run.mode=warp", "run.mode", "lockstep"),
+        ("run.colour=1", "run.colour", "unknown field"),
+        ("kuramoto.n=1", "kuramoto.n", "greater than or equal to 2"),
+        ("kuramoto.graph=star", "kuramoto.graph", "all"),
+        ("bus.mode=mesh", "bus.mode", "peer"),
+    ],
+)
+def test_errors_name_file_path_and_expectation(kuramoto: Path, override: str, path: str, words: str) -> None:
+    with pytest.raises(ConfigError) as caught:
+        load_scenario(kuramoto, [override])
+    text = str(caught.value)
+    assert str(kuramoto) in text and path in text and words in text
+
+
+def test_unknown_family_and_bad_toml(tmp_path: Path, kuramoto: Path) -> None:
+    with pytest.raises(Exception, match="unknown device family 'ufo'"):
+        load_scenario(kuramoto, ["run.family=ufo"])
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[run\nname=")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_scenario(bad)
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_scenario(tmp_path / "absent.toml")
+
+
+def test_timeline_references(kuramoto: Path) -> None:
+    sc = load_scenario(kuramoto)
+    assert refs_at(sc, 1.99) == {"K": 0.5} and refs_at(sc, 2.0) == {"K": 4.0}
+    # the step from k-1 to k uses the references in force at t_{k-1}
+    assert step_refs(sc, 200) == {"K": 0.5} and step_refs(sc, 201) == {"K": 4.0}

@@ -1,0 +1,46 @@
+"""The test vehicle's pure model (thesis eq. 3.2): correct, vectorized, and the same row by row as in batch."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gridswarm.agents.kuramoto import KuramotoFamily, derivative, order_parameter
+from gridswarm.config import load_scenario
+from gridswarm.coordinator.engine import neighbour_inputs, simulate
+
+pytestmark = pytest.mark.timeout(60)
+
+
+def test_derivative_matches_the_equation() -> None:
+    rng = np.random.default_rng(0)
+    n = 5
+    phi, omega = rng.uniform(0, 6, n), rng.normal(1, 0.2, n)
+    a = np.ones((n, n)) - np.eye(n)
+    got = derivative(phi, np.broadcast_to(phi, (n, n)), a, omega, 2.0 / n)
+    want = [omega[i] + 2.0 / n * sum(np.sin(phi[j] - phi[i]) for j in range(n) if j != i) for i in range(n)]
+    np.testing.assert_allclose(got, want, rtol=1e-13)
+
+
+def test_one_row_equals_the_batch_bit_for_bit(kuramoto: Path) -> None:
+    sc = load_scenario(kuramoto, ["kuramoto.n=33", "kuramoto.graph=ring"])
+    fam = KuramotoFamily()
+    pop = fam.population(sc)
+    u = neighbour_inputs(fam.fields(pop.x0, pop.params), fam.coupled, pop.n)
+    batch = fam.step(pop.x0, u, pop.listens, {"K": 3.0}, pop.params, 0.0, 0.01)
+    for i in range(pop.n):
+        row_u = {f: np.where(pop.listens[i], v[i], 0.0)[None, :] for f, v in u.items()}
+        row = fam.step(pop.x0[i : i + 1], row_u, pop.listens[i : i + 1], {"K": 3.0}, pop.row(i), 0.0, 0.01)
+        assert row[0] == batch[i]
+
+
+def test_strong_coupling_synchronizes_and_none_does_not(kuramoto: Path) -> None:
+    strong = load_scenario(kuramoto, ["kuramoto.n=20", "refs.K=6.0", "run.duration=20", "timeline=[]"])
+    _, traj = simulate(strong)
+    assert order_parameter(traj[-1]) > 0.98
+    free = load_scenario(kuramoto, ["kuramoto.n=20", "refs.K=0.0", "run.duration=20", "timeline=[]",
+                                    "kuramoto.omega_std=1.0"])
+    _, traj = simulate(free)
+    assert order_parameter(traj[-1]) < 0.6

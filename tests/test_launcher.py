@@ -1,0 +1,93 @@
+"""The launcher: SIGINT stops every process gracefully, none is left behind; a dying agent fails the run and
+shows its stderr; client mode through `gridswarm router` runs the same scenario."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+from conftest import gridswarm, processes_mentioning, summary
+
+from gridswarm.coordinator.recording import is_complete, iter_messages
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def _start(out: Path, scenario: Path, *sets: str) -> subprocess.Popen[str]:
+    args = [sys.executable, "-m", "gridswarm.cli", "run", str(scenario), "--out", str(out)]
+    for s in sets:
+        args += ["--set", s]
+    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for_agents(out: Path, n: int, timeout_s: float = 40) -> list[psutil.Process]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        agents = [p for p in processes_mentioning(str(out)) if "agent" in p.cmdline()]
+        if len(agents) == n and (out / "logs").exists():
+            return agents
+        time.sleep(0.1)
+    raise AssertionError(f"{n} agent processes did not appear")
+
+
+def _stepping(out: Path, timeout_s: float = 40) -> None:
+    log = out / "logs" / "coordinator.log"
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if log.exists() and "ready after" in log.read_text():
+            return
+        time.sleep(0.1)
+    raise AssertionError("the run never started stepping")
+
+
+def test_sigint_stops_everything_and_leaves_a_complete_recording(tmp_path: Path, kuramoto: Path) -> None:
+    out = tmp_path / "run"
+    proc = _start(out, kuramoto, "run.mode=realtime", "run.duration=60", "kuramoto.n=4")
+    _wait_for_agents(out, 4)
+    _stepping(out)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert processes_mentioning(str(out)) == []
+    s = summary(out)
+    assert s["state"] == "interrupted"
+    assert is_complete(out / "run.mcap")
+    assert sum(1 for m in iter_messages(out / "run.mcap") if m.topic.endswith("/state")) > 4 * 20
+
+
+def test_an_agent_that_dies_fails_the_run_with_its_stderr(tmp_path: Path, kuramoto: Path) -> None:
+    out = tmp_path / "run"
+    proc = _start(out, kuramoto, "run.mode=realtime", "run.duration=60", "kuramoto.n=4")
+    agents = _wait_for_agents(out, 4)
+    _stepping(out)
+    victim = next(p for p in agents if "kuramoto/3" in p.cmdline())
+    victim.send_signal(signal.SIGKILL)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1
+    assert "kuramoto/3 exited with code -9" in err
+    assert processes_mentioning(str(out)) == []
+
+
+def test_a_crashing_agent_shows_its_traceback(tmp_path: Path, kuramoto: Path) -> None:
+    """An agent whose state turns non-finite raises; the launcher prints the tail of its stderr."""
+    out = tmp_path / "run"
+    proc = gridswarm("run", str(kuramoto), "--out", str(out), "--set", "refs.K=1e308", "--set", "kuramoto.n=3",
+                     check=False)
+    assert proc.returncode == 1
+    assert "exited with code 1" in proc.stderr and "non-finite" in proc.stderr
+    assert processes_mentioning(str(out)) == []
+
+
+def test_client_mode_through_the_router(tmp_path: Path, kuramoto: Path) -> None:
+    out = tmp_path / "run"
+    gridswarm("run", str(kuramoto), "--out", str(out), "--set", "bus.mode=client", "--set", "run.duration=0.5")
+    s = summary(out)
+    assert s["state"] == "done" and "router" in s["processes"]
+    assert all(a["steps"] == 50 for a in s["agents"])
+    assert "listening on" in (out / "logs" / "router.log").read_text()

@@ -1,0 +1,87 @@
+"""Every mode writes the same run.mcap and summary.json; lockstep equals the engine; real time stays close."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import gridswarm, summary
+
+from gridswarm.agents.kuramoto import order_parameter
+from gridswarm.coordinator.recording import iter_messages, trajectories
+
+pytestmark = pytest.mark.timeout(180)
+
+AGENT_FIELDS = {"id", "pid", "host", "published", "received", "dropped", "overruns"}
+RUN_FIELDS = {"run_id", "mode", "agents", "duration_s"}
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """The shipped Kuramoto scenario (8 agents, 400 steps, K raised at t = 2 s) in all three modes."""
+    base = tmp_path_factory.mktemp("runs")
+    scenario = str(Path(__file__).parents[1] / "scenarios" / "kuramoto.toml")
+    outs = {}
+    for mode in ("engine", "lockstep", "realtime"):
+        outs[mode] = base / mode
+        gridswarm("run", scenario, "--mode", mode, "--out", str(outs[mode]))
+    return outs
+
+
+def _phases(out: Path) -> np.ndarray:
+    tr = trajectories(out / "run.mcap", "kuramoto.state", "phase")
+    ids = sorted(tr, key=lambda a: int(a.split("/")[1]))
+    for a in ids:
+        assert np.array_equal(tr[a].seq, np.arange(len(tr[a].seq))), f"{a}: steps missing or out of order"
+    return np.stack([tr[a].value for a in ids], axis=1)  # (steps+1, N)
+
+
+@pytest.mark.parametrize("mode", ["engine", "lockstep", "realtime"])
+def test_every_mode_writes_the_same_form(runs: dict[str, Path], mode: str) -> None:
+    s = summary(runs[mode])
+    assert RUN_FIELDS <= set(s) and s["mode"] == mode and s["state"] == "done"
+    assert len(s["agents"]) == 8
+    for a in s["agents"]:
+        assert AGENT_FIELDS <= set(a)
+        assert a["published"] >= 401 and a["received"] > 0
+    topics = {m.topic for m in iter_messages(runs[mode] / "run.mcap")}
+    assert {f"gs/{s['run_id']}/kuramoto/{i}/state" for i in range(1, 9)} <= topics
+    assert _phases(runs[mode]).shape == (401, 8)
+    assert s["recorder"]["missing"] == {}
+
+
+def test_distributed_runs_use_one_process_per_agent(runs: dict[str, Path]) -> None:
+    for mode in ("lockstep", "realtime"):
+        pids = {a["pid"] for a in summary(runs[mode])["agents"]}
+        assert len(pids) == 8
+
+
+def test_lockstep_equals_engine_exactly(runs: dict[str, Path]) -> None:
+    engine, lockstep = _phases(runs["engine"]), _phases(runs["lockstep"])
+    assert np.max(np.abs(engine - lockstep)) <= 1e-12
+    # and the run is not trivial: K rises at t = 2 s and the oscillators lock
+    assert order_parameter(engine[150]) < 0.9 < 0.99 < order_parameter(engine[-1])
+
+
+def test_realtime_stays_within_tolerance_of_engine(runs: dict[str, Path]) -> None:
+    """Tolerance 0.15 rad on any phase at any step. In real time an agent may use a neighbour value one step
+    stale (or fresh) instead of exactly the previous step's, and the K step may land one step off. A one-step
+    input error moves φ̇ by at most K·dt·max|φ̇_j| ≈ 4 · 0.01 · 3 = 0.12 rad/s, i.e. about 1.2e-3 rad per step;
+    the synchronizing coupling contracts such errors, so they do not pile up over the 400 steps. A wrong model,
+    a lost step or a mis-ordered input would show as errors of order 1 rad."""
+    engine, realtime = _phases(runs["engine"]), _phases(runs["realtime"])
+    wrapped = np.angle(np.exp(1j * (engine - realtime)))
+    assert np.max(np.abs(wrapped)) < 0.15
+    assert abs(order_parameter(engine[-1]) - order_parameter(realtime[-1])) < 0.01
+
+
+def test_demo_on_its_embedded_default(tmp_path: Path) -> None:
+    out = tmp_path / "demo"
+    proc = gridswarm("demo", "--out", str(out))
+    s = summary(out)
+    pids = {a["pid"] for a in s["agents"]}
+    assert len(pids) >= 4 and all(a["host"] for a in s["agents"])
+    sources = {m.envelope.src for m in iter_messages(out / "run.mcap") if m.envelope}
+    assert {a["id"] for a in s["agents"]} <= sources
+    assert "kuramoto/1" in proc.stdout and "recorded" in proc.stdout
