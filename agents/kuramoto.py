@@ -16,7 +16,7 @@ from typing import ClassVar, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from gridswarm.family import Array, Population
+from gridswarm.family import Array, Inputs, Population, Published
 from gridswarm.graphs import adjacency
 from gridswarm.names import agent_id
 from gridswarm.wire import Field as WireField
@@ -54,7 +54,7 @@ class KuramotoParams(BaseModel):
 
 
 def derivative(phi: Array, u_phase: Array, weight: Array, omega: Array, k_over_n: float) -> Array:
-    """φ̇ for n rows; ``u_phase`` (n, N) neighbour phases, ``weight`` (n, N) a_ij (0 where unheard)."""
+    """φ̇ for n rows; ``u_phase`` (1 or n, N) neighbour phases, ``weight`` (n, N) a_ij (0 where unheard)."""
     return omega + k_over_n * (weight * np.sin(u_phase - phi[:, None])).sum(axis=1)
 
 
@@ -74,9 +74,8 @@ def order_parameter(phi: Array) -> float:
 
 class KuramotoFamily:
     name: ClassVar[str] = "kuramoto"
-    channel: ClassVar[str] = "state"
-    state_type: ClassVar[MessageType] = STATE
-    coupled: ClassVar[tuple[str, ...]] = ("phase",)
+    channels: ClassVar[Mapping[str, MessageType]] = {"state": STATE}
+    coupled: ClassVar[Mapping[str, tuple[str, ...]]] = {"state": ("phase",)}
     Params: ClassVar[type[BaseModel]] = KuramotoParams
 
     def population(self, scenario) -> Population:
@@ -93,19 +92,22 @@ class KuramotoFamily:
                 "coupling": np.full(params.n, params.coupling),
             },
             x0=phase0,
-            listens=listens,
+            listens={"state": listens},
         )
 
     def step(
-        self, x: Array, u: Mapping[str, Array], mask: Array, refs: Mapping[str, float], p: Mapping[str, Array],
+        self, x: Array, u: Inputs, mask: Mapping[str, Array], refs: Mapping[str, float], p: Mapping[str, Array],
         t: float, dt: float,
     ) -> Array:
         n_total = p["weight"].shape[1]
         k = refs.get("K", float(p["coupling"][0]))
-        return rk4_step(x, u["phase"], p["weight"] * mask, p["omega"], k / n_total, dt)
+        return rk4_step(x, u["state"]["phase"], p["weight"] * mask["state"], p["omega"], k / n_total, dt)
 
-    def fields(self, x: Array, p: Mapping[str, Array]) -> dict[str, Array]:
-        return {"phase": x, "omega": p["omega"]}
+    def fields(self, x: Array, p: Mapping[str, Array]) -> Published:
+        return {"state": {"phase": x, "omega": p["omega"]}}
+
+    def utility(self, scenario, population: Population) -> None:
+        return None  # the coordinator only relays K from the timeline
 
 
 FAMILY = KuramotoFamily()

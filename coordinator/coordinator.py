@@ -1,8 +1,10 @@
 """The utility coordinator: discovers the agents, announces the run, drives it, ends it, writes the summary.
 
 Lockstep: publish tick k (with the references of the step), wait until every agent's state of step k has
-arrived, repeat. Real time: announce an epoch a little in the future, publish references on the timeline's
-wall-clock schedule, and wait for the agents' closing reports.
+arrived on every channel, repeat. Real time: announce an epoch a little in the future, publish references on
+the timeline's wall-clock schedule (every step when the family runs a utility), and wait for the agents'
+closing reports. The coordinator keeps a *board* of every agent's newest published fields: the family's
+`Utility` (if any) computes the next step's references from it, exactly as the engine does from its arrays.
 """
 
 from __future__ import annotations
@@ -34,13 +36,19 @@ class Coordinator:
         self.session = session
         self.scenario = scenario
         self.run = scenario.run.name
-        self.pop = family(scenario.run.family).population(scenario)
+        self.family = family(scenario.run.family)
+        self.pop = self.family.population(scenario)
+        self.utility = self.family.utility(scenario, self.pop)
         self.agents = list(self.pop.ids)
+        n = len(self.agents)
+        self.board = {ch: {f: np.zeros(n) for f in mt.fields if mt.fields[f].kind == "float"}
+                      for ch, mt in self.family.channels.items()}
+        self._channel_of_type = {mt.name: ch for ch, mt in self.family.channels.items()}
         self._column = {a: j for j, a in enumerate(self.agents)}
         self.drops = DropCounter()
         self.published: Counter[str] = Counter()
         self.statuses: dict[str, dict[str, Any]] = {}
-        self._latest_seq = np.full(len(self.agents), -1, dtype=np.int64)
+        self._latest_seq = {ch: np.full(n, -1, dtype=np.int64) for ch in self.family.channels}
         self._cond = threading.Condition()
         self._declared: list[Any] = []
         self.ticks = 0
@@ -48,11 +56,10 @@ class Coordinator:
         self._t_open = time.monotonic()
 
     def __enter__(self) -> Coordinator:
-        s, run, fam = self.session, self.run, family(self.scenario.run.family)
-        self._declared += [
-            s.declare_subscriber(family_keys(run, fam.name, fam.channel), self._on_state),
-            s.declare_subscriber(f"gs/{run}/*/*/status", self._on_status),
-        ]
+        s, run = self.session, self.run
+        self._declared += [s.declare_subscriber(family_keys(run, self.family.name, ch), self._on_state)
+                           for ch in self.family.channels]
+        self._declared.append(s.declare_subscriber(f"gs/{run}/*/*/status", self._on_status))
         self.pubs = {ch: s.declare_publisher(coord_key(run, ch)) for ch in ("run", "tick", "ref", "event", "status")}
         self._declared += list(self.pubs.values())
         self.membership = Membership(s, run, COORDINATOR, expected_participants(self.scenario))
@@ -84,12 +91,21 @@ class Coordinator:
 
     def _on_state(self, sample: zenoh.Sample) -> None:
         got = self._decoded(sample)
-        if got is not None:
-            source, env = got
+        if got is None:
+            return
+        source, env = got
+        ch = self._channel_of_type.get(env.type)
+        if ch is None:
             with self._cond:
-                j = self._column[source]
-                self._latest_seq[j] = max(self._latest_seq[j], env.seq)
-                self._cond.notify_all()
+                self.drops.count(source, Drop.UNKNOWN_TYPE, env.type)
+            return
+        with self._cond:
+            j = self._column[source]
+            if env.seq > self._latest_seq[ch][j]:
+                self._latest_seq[ch][j] = env.seq
+                for f, column in self.board[ch].items():
+                    column[j] = env.body[f]
+            self._cond.notify_all()
 
     def _on_status(self, sample: zenoh.Sample) -> None:
         got = self._decoded(sample)
@@ -123,23 +139,43 @@ class Coordinator:
         timeout = self.scenario.timing.step_timeout_s
         deadline = time.monotonic() + timeout
         with self._cond:
-            while self._latest_seq.min() < k:
+            while min(int(s.min()) for s in self._latest_seq.values()) < k:
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    late = [a for a, s in zip(self.agents, self._latest_seq, strict=True) if s < k]
-                    raise StepTimeoutError(k, late, timeout)
+                    behind = np.min(np.stack(list(self._latest_seq.values())), axis=0)
+                    raise StepTimeoutError(k, [a for a, s in zip(self.agents, behind, strict=True) if s < k], timeout)
                 self._cond.wait(min(left, 0.5))
+
+    def step_refs(self, k: int) -> dict[str, float]:
+        """References for the step from k−1 to k: the timeline's, then the utility's on the board of step k−1."""
+        refs = step_refs(self.scenario, k)
+        if self.utility is None or k == 0:
+            return refs
+        with self._cond:
+            board = {ch: {f: v.copy() for f, v in fields.items()} for ch, fields in self.board.items()}
+        return self.utility.refs(k, (k - 1) * self.scenario.run.dt, board, refs)
 
     def drive_lockstep(self) -> None:
         dt = self.scenario.run.dt
+        events = sorted(self.scenario.timeline, key=lambda e: e.t)
+        previous: dict[str, float] | None = None
         for k in range(self.scenario.run.steps + 1):
-            self._put("tick", messages.TICK.name, k, k * dt, {"k": k, "refs": step_refs(self.scenario, k)})
+            refs = self.step_refs(k)
+            # record when a timeline entry takes effect
+            if previous is not None and refs != previous and self.utility is None:
+                names = ", ".join(e.name for e in events if (k - 2) * dt < e.t <= (k - 1) * dt + 1e-12)
+                self._put("event", messages.EVENT.name, k, (k - 1) * dt, {"name": names or "set", "refs": refs})
+            previous = refs
+            self._put("tick", messages.TICK.name, k, k * dt, {"k": k, "refs": refs})
             self._wait_states(k)
             self.ticks = k + 1
 
     def drive_realtime(self, info: dict[str, Any]) -> None:
         run = self.scenario.run
         epoch_s = info["epoch_ns"] / 1e9
+        if self.utility is not None:
+            self._drive_utility_realtime(epoch_s)
+            return
         for seq, entry in enumerate(sorted(self.scenario.timeline, key=lambda e: e.t), start=1):
             if entry.t > run.duration:
                 break
@@ -147,6 +183,14 @@ class Coordinator:
             refs = refs_at(self.scenario, entry.t)
             self._put("ref", messages.REF.name, seq, entry.t, {"refs": refs})
             self._put("event", messages.EVENT.name, seq, entry.t, {"name": entry.name, "refs": refs})
+        time.sleep(max(0.0, epoch_s + run.duration / run.speed - time.time()))
+
+    def _drive_utility_realtime(self, epoch_s: float) -> None:
+        """Real time with a utility: new references every step, from the newest board."""
+        run = self.scenario.run
+        for k in range(1, run.steps + 1):
+            time.sleep(max(0.0, epoch_s + (k - 1) * run.dt / run.speed - time.time()))
+            self._put("ref", messages.REF.name, k, (k - 1) * run.dt, {"refs": self.step_refs(k)})
         time.sleep(max(0.0, epoch_s + run.duration / run.speed - time.time()))
 
     def gather(self) -> None:

@@ -16,39 +16,45 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from gridswarm.coordinator.metadata import run_metadata, scenario_attachment
-from gridswarm.coordinator.recorder import McapRecorder
 
 from gridswarm.config import Scenario
-from gridswarm.family import Population, body_of, family
+from gridswarm.coordinator.metadata import run_metadata, scenario_attachment
+from gridswarm.coordinator.recorder import McapRecorder
+from gridswarm.family import Family, Population, Published, bodies, family
 from gridswarm.names import key
 from gridswarm.timeline import step_refs
 from gridswarm.wire import encode
 
-StepHook = Callable[[int, np.ndarray], None]
+StepHook = Callable[[int, Published], None]
 
 
-def neighbour_inputs(fields: dict[str, np.ndarray], coupled: tuple[str, ...], n: int) -> dict[str, np.ndarray]:
-    """Row i sees column j's published field: the engine's equivalent of the agents' neighbour tables."""
-    return {f: np.broadcast_to(fields[f][None, :], (n, n)) for f in coupled}
+def neighbour_inputs(fam: Family, published: Published) -> dict[str, dict[str, np.ndarray]]:
+    """Every agent's published coupled fields as (1, N) rows: what each agent's neighbour tables hold."""
+    return {ch: {f: published[ch][f][None, :] for f in fields} for ch, fields in fam.coupled.items()}
 
 
 def simulate(scenario: Scenario, on_step: StepHook | None = None) -> tuple[Population, np.ndarray]:
     """Run the scenario; returns the population and the state trajectory (steps+1, N, …)."""
     fam = family(scenario.run.family)
     pop = fam.population(scenario)
+    utility = fam.utility(scenario, pop)
     dt, steps = scenario.run.dt, scenario.run.steps
     x = pop.x0.copy()
     traj = np.empty((steps + 1, *x.shape))
     traj[0] = x
+    published = fam.fields(x, pop.params)
     if on_step:
-        on_step(0, x)
+        on_step(0, published)
     for k in range(1, steps + 1):
-        u = neighbour_inputs(fam.fields(x, pop.params), fam.coupled, pop.n)
-        x = fam.step(x, u, pop.listens, step_refs(scenario, k), pop.params, (k - 1) * dt, dt)
+        refs = step_refs(scenario, k)
+        if utility is not None:
+            board = {ch: {f: v.astype(float) for f, v in fields.items()} for ch, fields in published.items()}
+            refs = utility.refs(k, (k - 1) * dt, board, refs)
+        x = fam.step(x, neighbour_inputs(fam, published), pop.listens, refs, pop.params, (k - 1) * dt, dt)
         traj[k] = x
+        published = fam.fields(x, pop.params)
         if on_step:
-            on_step(k, x)
+            on_step(k, published)
     return pop, traj
 
 
@@ -58,8 +64,8 @@ def run_engine(scenario: Scenario, out: Path) -> dict[str, Any]:
     fam = family(scenario.run.family)
     pop = fam.population(scenario)
     run, dt = scenario.run.name, scenario.run.dt
-    keys = [key(run, a, fam.channel) for a in pop.ids]
-    degree = pop.listens.sum(axis=1)
+    keys = {ch: [key(run, a, ch) for a in pop.ids] for ch in fam.channels}
+    degree = sum(a.sum(axis=1) for a in pop.listens.values())
     rec_conf = scenario.record
     t0 = time.perf_counter()
     with McapRecorder(
@@ -67,10 +73,12 @@ def run_engine(scenario: Scenario, out: Path) -> dict[str, Any]:
         metadata=run_metadata(scenario), attachments=[scenario_attachment(scenario)],
     ) as rec:
 
-        def record(k: int, x: np.ndarray) -> None:
+        def record(k: int, published: Published) -> None:
             now = time.time_ns()
-            for a, k_a, body in zip(pop.ids, keys, body_of(fam, x, pop.params), strict=True):
-                rec.add(k_a, encode(fam.state_type.name, a, k, k * dt, body, t_pub=now), now)
+            for ch, fields in published.items():
+                type_ = fam.channels[ch].name
+                for a, k_a, body in zip(pop.ids, keys[ch], bodies(fields), strict=True):
+                    rec.add(k_a, encode(type_, a, k, k * dt, body, t_pub=now), now)
 
         simulate(scenario, record)
         stats = rec.stats()
@@ -82,7 +90,7 @@ def run_engine(scenario: Scenario, out: Path) -> dict[str, Any]:
         "family": scenario.run.family, "seed": scenario.run.seed, "dt": dt, "steps": steps, "sim_time_s": steps * dt,
         "duration_s": round(wall, 4),
         "agents": [
-            {"id": a, "pid": pid, "host": host, "state": "done", "published": steps + 1,
+            {"id": a, "pid": pid, "host": host, "state": "done", "published": (steps + 1) * len(fam.channels),
              "received": int(degree[i]) * steps, "dropped": {}, "overruns": 0, "steps": steps}
             for i, a in enumerate(pop.ids)
         ],

@@ -57,7 +57,8 @@ def resolve(path: str | Path, mode: Mode | None, overrides: list[str] | None) ->
     if mode is not None:
         apply_override(data, f"run.mode={mode}")
     apply_override(data, f"run.name={new_run_id(base.run.name)}")
-    if base.bus.rendezvous == BusConfig().rendezvous and not any(o.startswith("bus.rendezvous") for o in overrides or []):
+    chose_endpoint = any(o.startswith("bus.rendezvous") for o in overrides or [])
+    if base.bus.rendezvous == BusConfig().rendezvous and not chose_endpoint:
         data["bus"]["rendezvous"] = free_tcp_endpoint()  # several runs may share a machine
     text = tomli_w.dumps(_without_none(data))
     from gridswarm.config import scenario_from_dict
@@ -109,8 +110,12 @@ class Swarm:
         self.spawn("coordinator", "coordinator", "--scenario", scen, "--out", str(self.out))
         if sc.record.enabled:
             self.spawn("recorder", "record", "--scenario", scen, "--out", str(self.out))
-        for agent in family(sc.run.family).population(sc).ids:
-            self.spawn(agent, "agent", "--scenario", scen, "--id", agent)
+        ids = list(family(sc.run.family).population(sc).ids)
+        size = sc.launch.agents_per_process
+        for start in range(0, len(ids), size):
+            shard = ids[start : start + size]
+            name = shard[0] if len(shard) == 1 else f"{shard[0]}+{len(shard) - 1}"
+            self.spawn(name, "agent", "--scenario", scen, *(arg for a in shard for arg in ("--id", a)))
 
     def supervise(self, timeout_s: float) -> None:
         """Until the coordinator, the recorder and every agent exit 0; the first bad exit fails the run."""

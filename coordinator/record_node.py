@@ -3,7 +3,8 @@
 Zenoh callbacks only enqueue (sample key, bytes, receive time); the main thread writes, so chunk compression
 never stalls the network threads. When the coordinator announces the end, the recorder waits until it holds as
 many messages per key as every publisher says it sent (their closing reports carry the counts), then finishes
-the file. SIGTERM and SIGINT finish the file too: everything received up to then is in it.
+the file. SIGTERM and SIGINT finish the file too: everything received up to then is in it. The signal handlers
+only set a flag, so a signal can never land inside a half-written MCAP record.
 """
 
 from __future__ import annotations
@@ -17,18 +18,14 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
-from gridswarm.coordinator.metadata import run_metadata, scenario_attachment
-from gridswarm.coordinator.recorder import McapRecorder
 
 from gridswarm import messages
 from gridswarm.config import Scenario
+from gridswarm.coordinator.metadata import run_metadata, scenario_attachment
+from gridswarm.coordinator.recorder import McapRecorder
 from gridswarm.names import RECORDER, run_keys
 from gridswarm.participants import Membership, expected_participants
 from gridswarm.wire import Rejected, decode
-
-
-class Stop(Exception):
-    """Raised from the SIGTERM handler to leave the write loop through the normal exit path."""
 
 
 class RecorderNode:
@@ -41,6 +38,7 @@ class RecorderNode:
         self.promised: Counter[str] = Counter()
         self.reported: set[str] = set()
         self.end: dict[str, Any] | None = None
+        self.stop_signal: str | None = None
 
     def __enter__(self) -> RecorderNode:
         self.sub = self.session.declare_subscriber(
@@ -89,9 +87,12 @@ class RecorderNode:
     def record(self) -> None:
         """Write until the run's end is acknowledged (or the end timeout passes)."""
         self.membership.join(self.scenario.timing.join_timeout_s)
-        while self.end is None:
+        while self.end is None and self.stop_signal is None:
             self.drain(0.2)
             self.rec.flush_if_due()
+        if self.end is None:
+            self.drain(0.0)
+            return
         expected = set(self.end.get("agents", []))
         deadline = time.monotonic() + self.scenario.timing.end_timeout_s
         while (self.missing() or not expected <= self.reported) and time.monotonic() < deadline:
@@ -104,12 +105,9 @@ class RecorderNode:
             "keys": len(self.received),
             "missing": self.missing(),
             "end": (self.end or {}).get("state", "none"),
+            "stopped_by": self.stop_signal or "",
             **{k: v for k, v in self.rec.stats().items() if k in ("rejected", "bytes")},
         }
-
-
-def _raise_stop(signum: int, frame: object) -> None:
-    raise Stop(signal.Signals(signum).name)
 
 
 def run_recorder(scenario: Scenario, out: Path) -> dict[str, Any]:
@@ -117,7 +115,6 @@ def run_recorder(scenario: Scenario, out: Path) -> dict[str, Any]:
     from gridswarm.bus import open_session
 
     out.mkdir(parents=True, exist_ok=True)
-    signal.signal(signal.SIGTERM, _raise_stop)
     rec_conf = scenario.record
     with (
         open_session(scenario.bus) as session,
@@ -127,10 +124,13 @@ def run_recorder(scenario: Scenario, out: Path) -> dict[str, Any]:
         ) as rec,
         RecorderNode(session, scenario, rec) as node,
     ):
+        def stop(signum: int, frame: object) -> None:
+            node.stop_signal = signal.Signals(signum).name
+
+        signal.signal(signal.SIGTERM, stop)
+        signal.signal(signal.SIGINT, stop)
         try:
             node.record()
-        except (Stop, KeyboardInterrupt):
-            node.drain(0.0)
         finally:
             report = node.report()
             (out / "recorder.json").write_text(json.dumps(report, indent=2))

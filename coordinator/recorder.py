@@ -24,7 +24,6 @@ from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from types import TracebackType
 from typing import IO, Any
 
 from mcap.writer import CompressionType, Writer
@@ -84,9 +83,7 @@ class McapRecorder:
     def __enter__(self) -> McapRecorder:
         return self.start()
 
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.finish()
 
     def start(self) -> McapRecorder:
@@ -122,19 +119,19 @@ class McapRecorder:
             self._finish()
 
     def _finish(self) -> None:
-        if self._state in ("new", "open"):
-            self._state = "finished" if self._file is None else self._close(self._file, self._writer)
-
-    def _close(self, file: IO[bytes], writer: Writer | None) -> str:
-        """Footer and summary if the writer is sound; else just what is on disk up to the last whole record."""
-        try:
-            if writer is None:
-                return "broken"
-            writer.finish()
-            return "finished"
+        if self._state not in ("new", "open"):
+            return
+        if self._file is None:  # never started
+            self._state = "finished"
+            return
+        writer, self._writer, self._state = self._writer, None, "broken"
+        try:  # footer and summary only if the writer is sound; else the file ends at its last whole record
+            if writer is not None:
+                writer.finish()
+                self._state = "finished"
         finally:
-            self._chunk_end = file.tell()
-            file.close()
+            self._chunk_end = self._file.tell()
+            self._file.close()
 
     # writing ----------------------------------------------------------------------------------------------------
     def add(self, key: str, payload: bytes, log_time_ns: int) -> bool:
@@ -201,8 +198,7 @@ class McapRecorder:
                 self._flush_chunk(writer)  # a closing summary is worth a chunk boundary: make it durable now
 
     def stats(self) -> dict[str, Any]:
-        """Counts so far: valid messages per key and in total, rejected by reason, dropped after the end, bytes of
-        payload and of file, and the state (new, open, finished, or broken: closed without a footer)."""
+        """Valid messages per key and in total, rejected by reason, dropped, payload and file bytes, and the state."""
         with self._lock:
             return {
                 "messages": dict(self._per_key),

@@ -23,6 +23,7 @@ from typing import Any
 import msgpack
 import numpy as np
 from mcap.exceptions import EndOfFile
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import Attachment, Channel, McapRecord, Message, Metadata
 from mcap.stream_reader import StreamReader
@@ -50,7 +51,6 @@ RAW = "application/octet-stream"  # message encoding of rejected payloads: opaqu
 REJECTED_SUFFIX = "#rejected"  # '#' cannot occur in a Zenoh key expression, so topics never collide
 
 _RECORD_HEAD = struct.Struct("<BQ")  # opcode u8, record length u64
-_FOOTER_OPCODE = 0x02
 _FOOTER_LEN = _RECORD_HEAD.size + 8 + 8 + 4
 
 
@@ -94,7 +94,7 @@ def is_complete(path: str | Path) -> bool:
         f.seek(size - len(MCAP0_MAGIC) - _FOOTER_LEN)
         tail = f.read()
     opcode, length = _RECORD_HEAD.unpack_from(tail)
-    return opcode == _FOOTER_OPCODE and length == _FOOTER_LEN - _RECORD_HEAD.size and tail.endswith(MCAP0_MAGIC)
+    return opcode == Opcode.FOOTER and length == _FOOTER_LEN - _RECORD_HEAD.size and tail.endswith(MCAP0_MAGIC)
 
 
 def iter_messages(path: str | Path, *, topics: str | None = None) -> Iterator[RecordedMessage]:

@@ -72,20 +72,21 @@ def demo(
 @app.command()
 def agent(
     scenario: ScenarioOpt,
-    id_: Annotated[str, typer.Option("--id", help="agent id, e.g. kuramoto/3")],
+    id_: Annotated[list[str], typer.Option("--id", help="agent id, e.g. kuramoto/3; repeat for a shard host")],
     set_: SetOpt = None,
 ) -> None:
-    """Run one device agent (normally started by `gridswarm run`)."""
+    """Run device agents in this process (normally started by `gridswarm run`): one, or several as a shard."""
     from gridswarm.config import load_scenario
     from gridswarm.runtime import run_agent
 
     try:
-        body = run_agent(load_scenario(scenario, set_), id_)
+        bodies = run_agent(load_scenario(scenario, set_), id_)
     except GridswarmError as exc:
         _fail(exc)
     except KeyboardInterrupt:
         raise typer.Exit(130) from None
-    typer.echo(json.dumps({k: body[k] for k in ("state", "published", "received", "overruns")}))
+    for agent_id, body in zip(id_, bodies, strict=True):
+        typer.echo(json.dumps({"id": agent_id, **{k: body[k] for k in ("state", "published", "received", "overruns")}}))
 
 
 @app.command()

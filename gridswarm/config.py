@@ -63,6 +63,10 @@ class RecordConfig(Strict):
     flush_s: float = Field(0.5, gt=0, description="force a chunk out at least this often")
 
 
+class LaunchConfig(Strict):
+    agents_per_process: int = Field(1, ge=1, description="1: one process per agent; more: shard hosts")
+
+
 class TimelineEntry(Strict):
     t: float = Field(ge=0, description="simulated time, s")
     name: str = "set"
@@ -84,6 +88,7 @@ class Scenario(Strict):
     bus: BusConfig = BusConfig()
     timing: TimingConfig = TimingConfig()
     record: RecordConfig = RecordConfig()
+    launch: LaunchConfig = LaunchConfig()
     refs: dict[str, float] = Field(default_factory=dict, description="initial references")
     timeline: list[TimelineEntry] = Field(default_factory=list)
 

@@ -1,9 +1,16 @@
-"""Device families: the contract every model plugs into, and the registry the runners look them up in.
+"""Device families: the contract every model plugs into, and how the runners find them.
 
-A family is metadata around pure, vectorized functions (STYLE.md §1): it builds a `Population` from a scenario
-(ids, parameters, initial state, who listens to whom) and steps n rows of it at once. The in-process engine
-calls `step` with all N rows, an agent process with its own single row — the same function, so the two agree
-to the last bit.
+A family is metadata around pure, vectorized functions (STYLE.md §1). It builds a `Population` from a scenario
+(ids, parameters, initial state, who listens to whom on each channel) and steps n rows at once. The in-process
+engine calls `step` with all N rows, an agent process with its own row (a shard host with its few rows) — the
+same function, so the runners agree to the last bit.
+
+Shapes: ``x`` (n, …) state rows; ``u[channel][field]`` (1, N) the newest value of every agent as this process
+knows it (broadcast against the rows); ``mask[channel]`` (n, N) True where row i listens to j *and* has a value
+from j; ``p[name]`` (n, …) parameter rows. `fields` returns what each row publishes, per channel.
+
+A family may also run a `Utility` in the coordinator: a pure function of every agent's published fields of step
+k−1 that sets references for step k (a centralized controller, a load-following loop, an aggregate).
 """
 
 from __future__ import annotations
@@ -25,24 +32,28 @@ if TYPE_CHECKING:
     from gridswarm.config import Scenario
 
 Array = np.ndarray
+Inputs = Mapping[str, Mapping[str, Array]]  # channel → field → (1, N)
+Published = dict[str, dict[str, Array]]  # channel → field → (n,)
 
 
 @dataclass(frozen=True)
 class Population:
-    """Everything the runners need about N agents of one family, row i = agent ``ids[i]``.
+    """Everything the runners need about N agents of one family; row i is agent ``ids[i]``.
 
-    ``listens[i, j]`` is True when agent i uses agent j's state (j is an in-neighbour of i).
+    ``listens[channel][i, j]`` is True when agent i uses agent j's messages on that channel.
     """
 
     ids: tuple[str, ...]
     params: Mapping[str, Array]  # each of shape (N, …)
     x0: Array  # (N, …) initial state
-    listens: Array  # (N, N) bool
+    listens: Mapping[str, Array]  # channel → (N, N) bool
 
     def __post_init__(self) -> None:
         n = len(self.ids)
-        if self.listens.shape != (n, n) or self.x0.shape[0] != n:
+        if self.x0.shape[0] != n or any(a.shape != (n, n) for a in self.listens.values()):
             raise ValueError("population arrays do not match the number of ids")
+        if any(v.shape[0] != n for v in self.params.values()):
+            raise ValueError("every parameter needs one row per agent")
 
     @property
     def n(self) -> int:
@@ -54,39 +65,47 @@ class Population:
         except ValueError:
             raise UnknownAgentError(agent_id, self.ids) from None
 
-    def row(self, i: int) -> dict[str, Array]:
-        """Parameters of agent i as arrays of one row, ready for the vectorized model."""
-        return {k: v[i : i + 1] for k, v in self.params.items()}
+    def rows(self, rows: list[int]) -> dict[str, Array]:
+        """Parameters of some agents, ready for the vectorized model."""
+        idx = np.asarray(rows)
+        return {k: v[idx] for k, v in self.params.items()}
 
-    def in_neighbours(self, i: int) -> list[int]:
-        return [int(j) for j in np.flatnonzero(self.listens[i])]
+    def in_neighbours(self, channel: str, rows: list[int]) -> list[int]:
+        """Agents any of ``rows`` listens to on ``channel``."""
+        return [int(j) for j in np.flatnonzero(self.listens[channel][np.asarray(rows)].any(axis=0))]
 
-    def listeners(self, i: int) -> list[int]:
-        return [int(j) for j in np.flatnonzero(self.listens[:, i])]
+
+class Utility(Protocol):
+    """Coordinator-side logic of a family (optional)."""
+
+    def refs(self, k: int, t: float, published: Published, refs: Mapping[str, float]) -> dict[str, float]:
+        """References for the step from k−1 to k, given every agent's published fields of step k−1 (rows in
+        population order) and the timeline's references for that step. Must be a pure function of its inputs."""
+        ...
 
 
 class Family(Protocol):
     """What a device family provides. ``Params`` validates the scenario table named after the family."""
 
     name: ClassVar[str]
-    channel: ClassVar[str]  # the channel its state goes out on
-    state_type: ClassVar[MessageType]
-    coupled: ClassVar[tuple[str, ...]]  # body fields neighbours use
+    channels: ClassVar[Mapping[str, MessageType]]  # published every step, in this order
+    coupled: ClassVar[Mapping[str, tuple[str, ...]]]  # per channel, the body fields neighbours use
     Params: ClassVar[type[BaseModel]]
 
     def population(self, scenario: Scenario) -> Population: ...
 
     def step(
-        self, x: Array, u: Mapping[str, Array], mask: Array, refs: Mapping[str, float], p: Mapping[str, Array],
+        self, x: Array, u: Inputs, mask: Mapping[str, Array], refs: Mapping[str, float], p: Mapping[str, Array],
         t: float, dt: float,
     ) -> Array:
-        """Next state of n rows. ``u[f][i, j]`` is neighbour j's field f as row i sees it; ``mask[i, j]`` says
-        whether row i has a value from j at all (False for non-neighbours and not-yet-heard neighbours)."""
+        """Next state of n rows (see the module docstring for shapes)."""
         ...
 
-    def fields(self, x: Array, p: Mapping[str, Array]) -> dict[str, Array]:
-        """Published body fields of n rows, each of shape (n,)."""
+    def fields(self, x: Array, p: Mapping[str, Array]) -> Published:
+        """Published body fields of n rows, per channel, each of shape (n,)."""
         ...
+
+    def utility(self, scenario: Scenario, population: Population) -> Utility | None: ...
 
 
 _LOADED: dict[str, Family] = {}
@@ -117,9 +136,8 @@ def family(name: str) -> Family:
     return _LOADED[name]
 
 
-def body_of(fam: Family, x: Array, p: Mapping[str, Array]) -> list[dict[str, Any]]:
-    """One message body per row."""
-    cols = fam.fields(x, p)
-    names = list(cols)
-    values = [cols[n].tolist() for n in names]
-    return [dict(zip(names, row, strict=True)) for row in zip(*values, strict=True)]
+def bodies(fields: Mapping[str, Array]) -> list[dict[str, Any]]:
+    """One message body per row from a channel's field columns."""
+    names = list(fields)
+    columns = [fields[n].tolist() for n in names]
+    return [dict(zip(names, row, strict=True)) for row in zip(*columns, strict=True)]

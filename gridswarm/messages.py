@@ -55,6 +55,7 @@ AGENT_STATUS = MessageType(
 LINKS = MessageType(
     "agent.links",
     {
+        "channel": Field("str", required=False, doc="the channel these links carry"),
         "src": Field("strs"),
         "received": Field("ints", lo=0),
         "lost": Field("ints", lo=0, doc="seq gaps"),

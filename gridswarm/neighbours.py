@@ -65,7 +65,7 @@ class NeighbourTable:
         channel: str,
         history: int = 4,
         max_bytes: int = MAX_PAYLOAD_BYTES,
-        log=None,
+        drops: DropCounter | None = None,
     ) -> None:
         self.ids = list(ids)
         self.column = {a: j for j, a in enumerate(self.ids)}
@@ -76,15 +76,16 @@ class NeighbourTable:
         self.channel = channel
         self.history = history
         self.max_bytes = max_bytes
-        self.drops = DropCounter(log=log)
+        self.drops = drops if drops is not None else DropCounter()
         self.links: dict[str, LinkStats] = {self.ids[j]: LinkStats() for j in self.neighbours}
         self.received = 0
         self._by_seq: dict[int, dict[int, tuple[float, ...]]] = {j: {} for j in self.neighbours}
         self._latest: dict[int, tuple[int, tuple[float, ...]]] = {}
+        self._heard_ns: dict[int, int] = {}
         self._cond = threading.Condition()
         n = len(self.ids)
         self._u = {f: np.zeros((1, n)) for f in self.fields}
-        self._mask = np.zeros((1, n), dtype=bool)
+        self._heard = np.zeros(n, dtype=bool)
 
     # -- the callback side -------------------------------------------------------------------------------
     def on_sample(self, key_expr: str, payload: bytes) -> None:
@@ -119,18 +120,20 @@ class NeighbourTable:
             latest = self._latest.get(j)
             if latest is None or env.seq > latest[0]:
                 self._latest[j] = (env.seq, values)
+                self._heard_ns[j] = recv_ns
             self.links[source].observe(env.seq, (recv_ns - env.t_pub) / 1e6)
             self.received += 1
             self._cond.notify_all()
 
     # -- the agent-loop side -----------------------------------------------------------------------------
     def _fill(self, chosen: Mapping[int, tuple[float, ...]]) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        self._mask[:] = False
+        """Inputs as the model takes them: field → (1, N) values, and (N,) whether each column was heard."""
+        self._heard[:] = False
         for j, values in chosen.items():
-            self._mask[0, j] = True
+            self._heard[j] = True
             for f, v in zip(self.fields, values, strict=True):
                 self._u[f][0, j] = v
-        return {f: a.copy() for f, a in self._u.items()}, self._mask.copy()
+        return {f: a.copy() for f, a in self._u.items()}, self._heard.copy()
 
     def inputs_at(self, seq: int, timeout_s: float) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """Lockstep: every in-neighbour's value of exactly ``seq``, waiting up to ``timeout_s``."""
@@ -149,6 +152,12 @@ class NeighbourTable:
         """Real time: the newest value heard from each in-neighbour; unheard ones are masked out."""
         with self._cond:
             return self._fill({j: v for j, (_, v) in self._latest.items()})
+
+    def ages_s(self) -> dict[str, tuple[int, float]]:
+        """Per heard neighbour: (seq of its newest value, seconds since that value arrived)."""
+        now = time.time_ns()
+        with self._cond:
+            return {self.ids[j]: (seq, (now - self._heard_ns[j]) / 1e9) for j, (seq, _) in self._latest.items()}
 
     def link_report(self) -> dict[str, list]:
         with self._cond:

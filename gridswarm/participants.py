@@ -67,20 +67,22 @@ class Presence:
 
 
 class Membership:
-    """Holds a participant's alive and ready tokens; `join` runs the handshake of the module docstring."""
+    """Holds the alive and ready tokens of the participants of one process (one, or a shard's several);
+    `join` runs the handshake of the module docstring."""
 
-    def __init__(self, session: zenoh.Session, run: str, me: str, expected: Iterable[str]) -> None:
+    def __init__(self, session: zenoh.Session, run: str, me: str | Iterable[str], expected: Iterable[str]) -> None:
         self.session = session
         self.run = run
-        self.me = me
+        self.mine = [me] if isinstance(me, str) else list(me)
         self.alive = Presence(session, run, expected, "alive")
         self._tokens: list[zenoh.LivelinessToken] = []
 
     def join(self, timeout_s: float) -> None:
-        """Call after declaring every subscriber this participant needs."""
-        self._tokens.append(self.session.liveliness().declare_token(alive_key(self.run, self.me)))
-        self.alive.wait_all(timeout_s, f"{self.me} waiting for participants")
-        self._tokens.append(self.session.liveliness().declare_token(ready_key(self.run, self.me)))
+        """Call after declaring every subscriber this process needs."""
+        liveliness = self.session.liveliness()
+        self._tokens += [liveliness.declare_token(alive_key(self.run, a)) for a in self.mine]
+        self.alive.wait_all(timeout_s, f"{', '.join(self.mine)} waiting for participants")
+        self._tokens += [liveliness.declare_token(ready_key(self.run, a)) for a in self.mine]
 
     def close(self) -> None:
         self.alive.close()

@@ -1,10 +1,13 @@
-"""The agent runtime: one device agent in one process, shaped like a zenoh example — open, declare, loop, close.
+"""The agent runtime: device agents in one process, shaped like a zenoh example — open, declare, loop, close.
+
+A process carries one agent by default, or a few (a shard host); each keeps its own id, keys and neighbours,
+and the family's model steps all of them as rows of one array.
 
 Evaluation order of one step (written down once):
   1. take the tick (lockstep: the coordinator's barrier; real time: the wall-clock deadline);
-  2. read inputs (lockstep: every in-neighbour's value of step k−1; real time: the newest heard);
+  2. read inputs per channel (lockstep: every in-neighbour's value of step k−1; real time: the newest heard);
   3. ``x ← family.step(x, inputs, refs, params, t_{k−1}, dt)`` — step 0 publishes the initial state;
-  4. publish the state with ``seq = k`` and ``t_sim = k·dt``.
+  4. publish every channel of every agent with ``seq = k`` and ``t_sim = k·dt``.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import socket
 import sys
 import threading
 from collections import Counter
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -23,11 +27,12 @@ from gridswarm import messages
 from gridswarm.clock import ABORT, LockstepClock, RealtimeClock, Tick
 from gridswarm.config import Scenario
 from gridswarm.errors import GridswarmError, RunAborted
-from gridswarm.family import body_of, family
-from gridswarm.names import coord_key, family_keys, key
+from gridswarm.family import bodies, family
+from gridswarm.names import COORDINATOR, coord_key, family_keys, key
 from gridswarm.neighbours import NeighbourTable
 from gridswarm.participants import Membership, expected_participants
-from gridswarm.wire import Drop, Rejected, decode, encode
+from gridswarm.timeline import refs_at
+from gridswarm.wire import Drop, DropCounter, Rejected, decode, encode
 
 LINKS_EVERY = 200  # steps between link reports (and one at the end)
 
@@ -37,24 +42,27 @@ def _log(text: str) -> None:
 
 
 class Agent:
-    """One device agent. Use as a context manager: entering declares, leaving undeclares everything."""
+    """The agents of one process. Use as a context manager: entering declares, leaving undeclares everything."""
 
-    def __init__(self, session: zenoh.Session, scenario: Scenario, agent_id: str) -> None:
+    def __init__(self, session: zenoh.Session, scenario: Scenario, agent_ids: Sequence[str]) -> None:
         self.session = session
         self.scenario = scenario
         self.run = scenario.run.name
         self.family = family(scenario.run.family)
         self.pop = self.family.population(scenario)
-        self.me = agent_id
-        self.i = self.pop.index(agent_id)
-        self.p = self.pop.row(self.i)
-        self.x = self.pop.x0[self.i : self.i + 1].copy()
-        self.table = NeighbourTable(
-            self.pop.ids, self.pop.in_neighbours(self.i), self.family.coupled,
-            self.family.state_type.name, self.family.channel, log=lambda s: _log(f"[{agent_id}] {s}"),
-        )
+        self.ids = list(agent_ids)
+        self.rows = [self.pop.index(a) for a in self.ids]
+        self.p = self.pop.rows(self.rows)
+        self.x = self.pop.x0[np.asarray(self.rows)].copy()
+        self.drops = DropCounter(log=lambda s: _log(f"[{', '.join(self.ids)}] {s}"))
+        self.tables = {
+            ch: NeighbourTable(self.pop.ids, self.pop.in_neighbours(ch, self.rows), fields, mt.name, ch,
+                               drops=self.drops)
+            for ch, mt in self.family.channels.items()
+            if (fields := self.family.coupled.get(ch))
+        }
+        self.listens = {ch: self.pop.listens[ch][np.asarray(self.rows)] for ch in self.tables}
         self.published: Counter[str] = Counter()
-        self.coord_drops = 0
         self.steps_done = 0
         self._run_info: dict[str, Any] | None = None
         self._run_event = threading.Event()
@@ -66,19 +74,21 @@ class Agent:
     # -- declare / undeclare -----------------------------------------------------------------------------
     def __enter__(self) -> Agent:
         s, run = self.session, self.run
-        state_keys = family_keys(run, self.family.name, self.family.channel)
+        for ch, table in self.tables.items():
+            self._declared.append(s.declare_subscriber(
+                family_keys(run, self.family.name, ch),
+                lambda smp, t=table: t.on_sample(str(smp.key_expr), smp.payload.to_bytes()),
+            ))
         self._declared += [
-            s.declare_subscriber(state_keys, self._on_state),
             s.declare_subscriber(coord_key(run, "tick"), self._on_tick),
             s.declare_subscriber(coord_key(run, "run"), self._on_run),
             s.declare_subscriber(coord_key(run, "ref"), self._on_ref),
             s.declare_subscriber(coord_key(run, "status"), self._on_status),
         ]
-        self.state_pub = s.declare_publisher(key(run, self.me, self.family.channel))
-        self.links_pub = s.declare_publisher(key(run, self.me, "links"))
-        self.status_pub = s.declare_publisher(key(run, self.me, "status"))
-        self._declared += [self.state_pub, self.links_pub, self.status_pub]
-        self.membership = Membership(s, run, self.me, expected_participants(self.scenario))
+        channels = [*self.family.channels, "links", "status"]
+        self.pubs = {(a, ch): s.declare_publisher(key(run, a, ch)) for a in self.ids for ch in channels}
+        self._declared += list(self.pubs.values())
+        self.membership = Membership(s, run, self.ids, expected_participants(self.scenario))
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -91,15 +101,14 @@ class Agent:
     def _coord(self, sample: zenoh.Sample, expected: str) -> dict[str, Any] | None:
         try:
             env = decode(sample.payload.to_bytes())
-            if env.type != expected or env.src != "coord/0":
+            if env.type != expected:
+                raise Rejected(Drop.UNKNOWN_TYPE, env.type)
+            if env.src != COORDINATOR:
                 raise Rejected(Drop.SRC_MISMATCH, env.src)
         except Rejected as exc:
-            self.table.drops.count("coord/0", exc.reason, exc.detail)
+            self.drops.count(COORDINATOR, exc.reason, exc.detail)
             return None
         return env.body
-
-    def _on_state(self, sample: zenoh.Sample) -> None:
-        self.table.on_sample(str(sample.key_expr), sample.payload.to_bytes())
 
     def _on_tick(self, sample: zenoh.Sample) -> None:
         body = self._coord(sample, messages.TICK.name)
@@ -127,8 +136,9 @@ class Agent:
             self._run_event.set()
 
     # -- the loop ----------------------------------------------------------------------------------------
-    def _publish(self, pub: zenoh.Publisher, type_: str, seq: int, t_sim: float, body: dict[str, Any]) -> None:
-        pub.put(encode(type_, self.me, seq, t_sim, body))
+    def _put(self, agent: str, channel: str, type_: str, seq: int, t_sim: float, body: dict[str, Any]) -> None:
+        pub = self.pubs[(agent, channel)]
+        pub.put(encode(type_, agent, seq, t_sim, body))
         self.published[str(pub.key_expr)] += 1
 
     def join(self) -> None:
@@ -140,57 +150,72 @@ class Agent:
         if self.scenario.mode == "realtime":
             info = self._run_info
             self.clock = RealtimeClock(info["steps"], info["dt"], info["speed"], info["epoch_ns"])
-            from gridswarm.timeline import refs_at
-
             self.clock.set_refs(refs_at(self.scenario, 0.0))
         return self._run_info
 
+    def _inputs(self, k: int) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, np.ndarray]]:
+        u, mask = {}, {}
+        lockstep = isinstance(self.clock, LockstepClock)
+        for ch, table in self.tables.items():
+            values, heard = (
+                table.inputs_at(k - 1, self.scenario.timing.step_timeout_s) if lockstep else table.latest()
+            )
+            u[ch], mask[ch] = values, self.listens[ch] & heard[None, :]
+        return u, mask
+
+    def _publish_state(self, k: int, t_sim: float) -> None:
+        for ch, fields in self.family.fields(self.x, self.p).items():
+            type_ = self.family.channels[ch].name
+            for a, body in zip(self.ids, bodies(fields), strict=True):
+                self._put(a, ch, type_, k, t_sim, body)
+
+    def _publish_links(self, seq: int, t_sim: float) -> None:
+        for ch, table in self.tables.items():
+            report = table.link_report()
+            for a in self.ids:  # one process, one set of incoming links: each agent reports them
+                self._put(a, "links", messages.LINKS.name, seq, t_sim, {**report, "channel": ch})
+
     def loop(self) -> None:
         dt = self.scenario.run.dt
-        fam, table, clock = self.family, self.table, self.clock
-        assert clock is not None
-        timeout = self.scenario.timing.step_timeout_s
+        clock = self.clock
+        assert clock is not None, "wait_for_run() first"
         for tick in clock:
             k = tick.k
             if k > 0:
-                if isinstance(clock, LockstepClock):
-                    u, mask = table.inputs_at(k - 1, timeout)
-                else:
-                    u, mask = table.latest()
-                self.x = fam.step(self.x, u, mask, tick.refs, self.p, (k - 1) * dt, dt)
+                u, mask = self._inputs(k)
+                self.x = self.family.step(self.x, u, mask, tick.refs, self.p, (k - 1) * dt, dt)
                 if not np.all(np.isfinite(self.x)):
-                    raise GridswarmError(f"{self.me}: state became non-finite at step {k}")
-            body = body_of(fam, self.x, self.p)[0]
-            self._publish(self.state_pub, fam.state_type.name, k, k * dt, body)
+                    raise GridswarmError(f"{', '.join(self.ids)}: state became non-finite at step {k}")
+            self._publish_state(k, k * dt)
             if k and k % LINKS_EVERY == 0:
-                self._publish(self.links_pub, messages.LINKS.name, k, k * dt, table.link_report())
+                self._publish_links(k, k * dt)
             self.steps_done = k
             clock.done()
 
-    def report(self, state: str) -> dict[str, Any]:
-        """Publish the last link report and the closing status; returns the status body."""
+    def report(self, state: str) -> list[dict[str, Any]]:
+        """Publish the last link report and each agent's closing status; returns the status bodies."""
         t_end = self.steps_done * self.scenario.run.dt
-        self._publish(self.links_pub, messages.LINKS.name, self.steps_done + 1, t_end, self.table.link_report())
-        body = {
-            "state": state,
-            "pid": os.getpid(),
-            "host": socket.gethostname(),
-            "published": sum(self.published.values()),
-            "received": self.table.received,
-            "dropped": self.table.drops.by_reason(),
-            "overruns": self.clock.overruns if self.clock else 0,
-            "steps": self.steps_done,
-            "published_by_key": dict(self.published),
-        }
-        self.status_pub.put(encode(messages.AGENT_STATUS.name, self.me, 0, t_end, body))
-        return body
+        self._publish_links(self.steps_done + 1, t_end)
+        received = sum(t.received for t in self.tables.values())
+        out = []
+        for a in self.ids:
+            mine = {k: v for k, v in self.published.items() if k.startswith(key(self.run, a, ""))}
+            body = {
+                "state": state, "pid": os.getpid(), "host": socket.gethostname(),
+                "published": sum(mine.values()), "received": received, "dropped": self.drops.by_reason(),
+                "overruns": self.clock.overruns if self.clock else 0, "steps": self.steps_done,
+                "published_by_key": mine,
+            }
+            self.pubs[(a, "status")].put(encode(messages.AGENT_STATUS.name, a, 0, t_end, body))
+            out.append(body)
+        return out
 
 
-def run_agent(scenario: Scenario, agent_id: str) -> dict[str, Any]:
+def run_agent(scenario: Scenario, agent_ids: Sequence[str]) -> list[dict[str, Any]]:
     """Program of one agent process: open, declare, join, loop, report, close. Raises on failure."""
     from gridswarm.bus import open_session
 
-    with open_session(scenario.bus) as session, Agent(session, scenario, agent_id) as agent:
+    with open_session(scenario.bus) as session, Agent(session, scenario, agent_ids) as agent:
         agent.join()
         agent.wait_for_run()
         try:

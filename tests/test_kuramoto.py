@@ -28,12 +28,18 @@ def test_one_row_equals_the_batch_bit_for_bit(kuramoto: Path) -> None:
     sc = load_scenario(kuramoto, ["kuramoto.n=33", "kuramoto.graph=ring"])
     fam = KuramotoFamily()
     pop = fam.population(sc)
-    u = neighbour_inputs(fam.fields(pop.x0, pop.params), fam.coupled, pop.n)
+    u = neighbour_inputs(fam, fam.fields(pop.x0, pop.params))
     batch = fam.step(pop.x0, u, pop.listens, {"K": 3.0}, pop.params, 0.0, 0.01)
+    listens = pop.listens["state"]
     for i in range(pop.n):
-        row_u = {f: np.where(pop.listens[i], v[i], 0.0)[None, :] for f, v in u.items()}
-        row = fam.step(pop.x0[i : i + 1], row_u, pop.listens[i : i + 1], {"K": 3.0}, pop.row(i), 0.0, 0.01)
+        # an agent knows only its neighbours' values; the rest of its row is zero
+        row_u = {"state": {"phase": np.where(listens[i], u["state"]["phase"][0], 0.0)[None, :]}}
+        row = fam.step(pop.x0[i : i + 1], row_u, {"state": listens[i : i + 1]}, {"K": 3.0}, pop.rows([i]), 0.0,
+                       0.01)
         assert row[0] == batch[i]
+    shard = [3, 7, 8, 20]  # a shard host steps a few rows at once: still the same bits
+    rows = fam.step(pop.x0[shard], u, {"state": listens[shard]}, {"K": 3.0}, pop.rows(shard), 0.0, 0.01)
+    assert np.array_equal(rows, batch[shard])
 
 
 def test_strong_coupling_synchronizes_and_none_does_not(kuramoto: Path) -> None:

@@ -91,3 +91,10 @@ def test_client_mode_through_the_router(tmp_path: Path, kuramoto: Path) -> None:
     assert s["state"] == "done" and "router" in s["processes"]
     assert all(a["steps"] == 50 for a in s["agents"])
     assert "listening on" in (out / "logs" / "router.log").read_text()
+
+
+def test_coordinator_names_the_agents_that_never_came(tmp_path: Path, kuramoto: Path) -> None:
+    proc = gridswarm("coordinator", "--scenario", str(kuramoto), "--set", "timing.join_timeout_s=1",
+                     "--set", "record.enabled=false", "--set", "bus.rendezvous='tcp/127.0.0.1:0'", check=False)
+    assert proc.returncode == 1
+    assert "8 missing after 1 s" in proc.stderr and "kuramoto/1" in proc.stderr and "kuramoto/8" in proc.stderr

@@ -17,6 +17,9 @@ import msgpack
 import numpy as np
 import pytest
 import zstandard
+from mcap.reader import make_reader
+from mcap.stream_reader import CRCValidationError
+
 from gridswarm.agents.kuramoto import STATE  # registers kuramoto.state
 from gridswarm.coordinator.recorder import McapRecorder
 from gridswarm.coordinator.recording import (
@@ -28,9 +31,6 @@ from gridswarm.coordinator.recording import (
     metadata,
     trajectories,
 )
-from mcap.reader import make_reader
-from mcap.stream_reader import CRCValidationError
-
 from gridswarm.messages import TICK
 from gridswarm.wire import encode
 
@@ -287,15 +287,21 @@ print(json.dumps({"added": added, "state": rec.stats()["state"]}), flush=True)
 """
 
 
-def _child(path: Path, mode: str) -> subprocess.Popen[str]:
+MIN_ADDED = 300  # messages the child must have added before it is signalled, however loaded the machine is
+
+
+def _child(path: Path, mode: str) -> tuple[subprocess.Popen[str], int]:
+    """Start a writer child; return it after ≥ 1.5 s and ≥ MIN_ADDED messages, with the last count it reported."""
     proc = subprocess.Popen(
         [sys.executable, "-c", CHILD, str(path), mode], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
-    assert proc.stdout is not None
+    assert proc.stdout is not None and proc.stderr is not None
     line = proc.stdout.readline()
-    assert line.strip() == "started", line + proc.stderr.read() if proc.stderr else ""
-    time.sleep(1.5)
-    return proc
+    assert line.strip() == "started", line + proc.stderr.read()
+    t0, reported = time.monotonic(), 0
+    while reported < MIN_ADDED or time.monotonic() - t0 < 1.5:
+        reported = int(proc.stdout.readline())
+    return proc, reported
 
 
 def _seqs(path: Path) -> list[int]:
@@ -304,28 +310,28 @@ def _seqs(path: Path) -> list[int]:
 
 def test_kill_9_keeps_every_flushed_chunk(tmp_path: Path) -> None:
     path = tmp_path / "killed.mcap"
-    proc = _child(path, "flag")
+    proc, last_reported = _child(path, "flag")
     os.kill(proc.pid, signal.SIGKILL)
     out, _ = proc.communicate(timeout=10)
     assert proc.returncode == -signal.SIGKILL
-    last_reported = int(out.split()[-1])
+    last_reported = max([last_reported, *map(int, out.split())])
     assert not is_complete(path)
     seqs = _seqs(path)
     assert seqs == list(range(len(seqs)))
     # the open chunk holds at most flush_s / 1 ms + 1 messages; everything before it must be on disk
-    assert len(seqs) > 100 and len(seqs) >= last_reported - 60, (len(seqs), last_reported)
+    assert len(seqs) >= last_reported - 60, (len(seqs), last_reported)
 
 
 @pytest.mark.parametrize("mode", ["flag", "raise"])
 def test_sigterm_then_finish_gives_a_complete_file(tmp_path: Path, mode: str) -> None:
     path = tmp_path / f"term-{mode}.mcap"
-    proc = _child(path, mode)
+    proc, _ = _child(path, mode)
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=20)
     assert proc.returncode == 0, err
     report = json.loads(out.strip().splitlines()[-1])
     seqs = _seqs(path)
-    assert seqs == list(range(len(seqs))) and report["added"] > 100
+    assert seqs == list(range(len(seqs))) and report["added"] >= MIN_ADDED
     if mode == "flag":  # the handler only flags: the loop ends between adds
         assert report["state"] == "finished" and is_complete(path)
         assert len(seqs) == report["added"]

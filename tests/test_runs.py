@@ -40,10 +40,10 @@ def _phases(out: Path) -> np.ndarray:
 @pytest.mark.parametrize("mode", ["engine", "lockstep", "realtime"])
 def test_every_mode_writes_the_same_form(runs: dict[str, Path], mode: str) -> None:
     s = summary(runs[mode])
-    assert RUN_FIELDS <= set(s) and s["mode"] == mode and s["state"] == "done"
+    assert set(s) >= RUN_FIELDS and s["mode"] == mode and s["state"] == "done"
     assert len(s["agents"]) == 8
     for a in s["agents"]:
-        assert AGENT_FIELDS <= set(a)
+        assert set(a) >= AGENT_FIELDS
         assert a["published"] >= 401 and a["received"] > 0
     topics = {m.topic for m in iter_messages(runs[mode] / "run.mcap")}
     assert {f"gs/{s['run_id']}/kuramoto/{i}/state" for i in range(1, 9)} <= topics
@@ -85,3 +85,13 @@ def test_demo_on_its_embedded_default(tmp_path: Path) -> None:
     sources = {m.envelope.src for m in iter_messages(out / "run.mcap") if m.envelope}
     assert {a["id"] for a in s["agents"]} <= sources
     assert "kuramoto/1" in proc.stdout and "recorded" in proc.stdout
+
+
+def test_shard_hosts_equal_the_engine(runs: dict[str, Path], tmp_path: Path) -> None:
+    """Three processes carrying 3 + 3 + 2 agents, each with its own id and keys: still the engine's bits."""
+    out = tmp_path / "shards"
+    gridswarm("run", str(Path(__file__).parents[1] / "scenarios" / "kuramoto.toml"), "--mode", "lockstep",
+              "--set", "launch.agents_per_process=3", "--out", str(out))
+    s = summary(out)
+    assert len({a["pid"] for a in s["agents"]}) == 3
+    assert np.max(np.abs(_phases(out) - _phases(runs["engine"]))) <= 1e-12
