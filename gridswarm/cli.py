@@ -139,6 +139,29 @@ def router(
         _fail(exc)
 
 
+# Commands of other parts register themselves: a module listed here defines ``register(app)`` and keeps its
+# heavy imports inside its commands (every agent process starts through this CLI).
+_PLUGINS = (
+    "gridswarm.coordinator.cli_reproduce",
+    "gridswarm.coordinator.cli_view",
+    "gridswarm.coordinator.cli_net",
+    "gridswarm.coordinator.cli_compose",
+    "gridswarm.hardware.cli_bridge",
+)
+
+
+def _register_plugins() -> None:
+    import importlib
+    import importlib.util
+
+    for name in _PLUGINS:
+        if importlib.util.find_spec(name) is not None:
+            importlib.import_module(name).register(app)
+
+
+_register_plugins()
+
+
 def main() -> None:
     try:
         app()
