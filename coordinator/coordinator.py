@@ -25,6 +25,7 @@ from gridswarm.errors import MissingAgentsError, StepTimeoutError
 from gridswarm.family import family
 from gridswarm.names import COORDINATOR, coord_key, family_keys, split_key
 from gridswarm.participants import Membership, Presence, expected_participants
+from gridswarm.shards import BATCH_SUFFIX, batch_type, shard_index, unbatch
 from gridswarm.timeline import refs_at, step_refs
 from gridswarm.wire import Drop, DropCounter, Rejected, decode, encode
 
@@ -44,6 +45,8 @@ class Coordinator:
         self.board = {ch: {f: np.zeros(n) for f in mt.fields if mt.fields[f].kind == "float"}
                       for ch, mt in self.family.channels.items()}
         self._channel_of_type = {mt.name: ch for ch, mt in self.family.channels.items()}
+        self._channel_of_type |= {batch_type(mt).name: ch for ch, mt in self.family.channels.items()}
+        self._shards = shard_index(self.agents, scenario.launch.agents_per_process) if scenario.launch.batch else {}
         self._column = {a: j for j, a in enumerate(self.agents)}
         self.drops = DropCounter()
         self.published: Counter[str] = Counter()
@@ -99,12 +102,26 @@ class Coordinator:
             with self._cond:
                 self.drops.count(source, Drop.UNKNOWN_TYPE, env.type)
             return
+        fields = list(self.board[ch])
+        try:
+            if env.type.endswith(BATCH_SUFFIX):
+                if source not in self._shards:
+                    raise Rejected(Drop.SRC_MISMATCH, f"{source} sends batches but leads no shard")
+                entries = unbatch(env.body, fields, self._shards[source])
+            else:
+                entries = [(source, tuple(env.body[f] for f in fields))]
+        except Rejected as exc:
+            with self._cond:
+                self.drops.count(source, exc.reason, exc.detail)
+            return
         with self._cond:
-            j = self._column[source]
-            if env.seq > self._latest_seq[ch][j]:
-                self._latest_seq[ch][j] = env.seq
-                for f, column in self.board[ch].items():
-                    column[j] = env.body[f]
+            latest, board = self._latest_seq[ch], self.board[ch]
+            for agent, values in entries:
+                j = self._column[agent]
+                if env.seq > latest[j]:
+                    latest[j] = env.seq
+                    for f, v in zip(fields, values, strict=True):
+                        board[f][j] = v
             self._cond.notify_all()
 
     def _on_status(self, sample: zenoh.Sample) -> None:

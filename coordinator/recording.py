@@ -30,6 +30,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import MCAP0_MAGIC
 
 from gridswarm.errors import GridswarmError
+from gridswarm.shards import BATCH_SUFFIX
 from gridswarm.wire import Envelope
 
 __all__ = [
@@ -137,6 +138,11 @@ def trajectories(path: str | Path, msg_type: str, field: str) -> dict[str, Traje
     seen_type = False
     for msg in iter_messages(path):
         env = msg.envelope
+        if env is not None and env.type == msg_type + BATCH_SUFFIX and field in env.body:
+            seen_type = True  # a shard's batch: one sample per carried agent
+            for agent, value in zip(env.body.get("ids", []), env.body[field], strict=False):
+                rows[agent].append((env.seq, env.t_sim, value))
+            continue
         if env is None or env.type != msg_type:
             continue
         seen_type = True

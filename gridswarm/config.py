@@ -65,6 +65,7 @@ class RecordConfig(Strict):
 
 class LaunchConfig(Strict):
     agents_per_process: int = Field(1, ge=1, description="1: one process per agent; more: shard hosts")
+    batch: bool = Field(False, description="a shard host sends one message per channel and step for all its agents")
 
 
 class TimelineEntry(Strict):

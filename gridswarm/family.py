@@ -26,6 +26,7 @@ import numpy as np
 from pydantic import BaseModel
 
 from gridswarm.errors import UnknownAgentError, UnknownFamilyError
+from gridswarm.shards import batch_type
 from gridswarm.wire import MessageType
 
 if TYPE_CHECKING:
@@ -132,6 +133,8 @@ def family(name: str) -> Family:
         fam = getattr(importlib.import_module(f"gridswarm.agents.{name}"), "FAMILY", None)
         if fam is None:
             raise UnknownFamilyError(name, families())
+        for message_type in fam.channels.values():
+            batch_type(message_type)  # decodable before any shard has sent one
         _LOADED[name] = fam
     return _LOADED[name]
 

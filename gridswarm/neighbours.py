@@ -16,6 +16,7 @@ import numpy as np
 
 from gridswarm.errors import StepTimeoutError
 from gridswarm.names import split_key
+from gridswarm.shards import BATCH_SUFFIX, unbatch
 from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, DropCounter, Rejected, decode
 
 _DELAY_WINDOW = 2048  # delays kept per link for the percentiles
@@ -66,7 +67,9 @@ class NeighbourTable:
         history: int = 4,
         max_bytes: int = MAX_PAYLOAD_BYTES,
         drops: DropCounter | None = None,
+        batches: Mapping[str, Sequence[str]] | None = None,
     ) -> None:
+        """``batches``: first agent of each shard → its agents, when shards send batches (see gridswarm.shards)."""
         self.ids = list(ids)
         self.column = {a: j for j, a in enumerate(self.ids)}
         self.neighbours = list(neighbours)
@@ -77,6 +80,8 @@ class NeighbourTable:
         self.history = history
         self.max_bytes = max_bytes
         self.drops = drops if drops is not None else DropCounter()
+        self.batches = dict(batches or {})
+        self.batch_type = expected_type + BATCH_SUFFIX
         self.links: dict[str, LinkStats] = {self.ids[j]: LinkStats() for j in self.neighbours}
         self.received = 0
         self._by_seq: dict[int, dict[int, tuple[float, ...]]] = {j: {} for j in self.neighbours}
@@ -98,32 +103,39 @@ class NeighbourTable:
                 return
             try:
                 env = decode(payload, self.max_bytes)
-                if env.type != self.expected_type:
-                    raise Rejected(Drop.UNKNOWN_TYPE, f"{env.type} on a {self.expected_type} channel")
                 if env.src != source:
                     raise Rejected(Drop.SRC_MISMATCH, f"src {env.src!r} on {source}'s key")
+                if env.type == self.expected_type:
+                    entries = [(source, tuple(float(env.body[f]) for f in self.fields))]
+                elif env.type == self.batch_type and source in self.batches:
+                    entries = unbatch(env.body, self.fields, self.batches[source])
+                else:
+                    raise Rejected(Drop.UNKNOWN_TYPE, f"{env.type} on a {self.expected_type} channel")
             except Rejected as exc:
                 self.drops.count(source, exc.reason, exc.detail)
                 return
-            j = self.column[source]
-            if source not in self.neighbour_ids:
-                return  # a legitimate agent this one does not listen to (wildcard subscription)
-            past = self._by_seq[j]
-            if env.seq in past:
-                self.links[source].duplicated += 1
-                self.drops.count(source, Drop.DUPLICATE, f"seq {env.seq}")
-                return
-            values = tuple(float(env.body[f]) for f in self.fields)
-            past[env.seq] = values
-            if len(past) > self.history:
-                del past[min(past)]
-            latest = self._latest.get(j)
-            if latest is None or env.seq > latest[0]:
-                self._latest[j] = (env.seq, values)
-                self._heard_ns[j] = recv_ns
-            self.links[source].observe(env.seq, (recv_ns - env.t_pub) / 1e6)
-            self.received += 1
+            delay_ms = (recv_ns - env.t_pub) / 1e6
+            for agent, values in entries:
+                if agent in self.neighbour_ids:  # others are legitimate, just not listened to
+                    self._store(agent, env.seq, values, delay_ms, recv_ns)
             self._cond.notify_all()
+
+    def _store(self, agent: str, seq: int, values: tuple[float, ...], delay_ms: float, recv_ns: int) -> None:
+        j = self.column[agent]
+        past = self._by_seq[j]
+        if seq in past:
+            self.links[agent].duplicated += 1
+            self.drops.count(agent, Drop.DUPLICATE, f"seq {seq}")
+            return
+        past[seq] = values
+        if len(past) > self.history:
+            del past[min(past)]
+        latest = self._latest.get(j)
+        if latest is None or seq > latest[0]:
+            self._latest[j] = (seq, values)
+            self._heard_ns[j] = recv_ns
+        self.links[agent].observe(seq, delay_ms)
+        self.received += 1
 
     # -- the agent-loop side -----------------------------------------------------------------------------
     def _fill(self, chosen: Mapping[int, tuple[float, ...]]) -> tuple[dict[str, np.ndarray], np.ndarray]:

@@ -31,6 +31,7 @@ from gridswarm.family import bodies, family
 from gridswarm.names import COORDINATOR, coord_key, family_keys, key
 from gridswarm.neighbours import NeighbourTable
 from gridswarm.participants import Membership, expected_participants
+from gridswarm.shards import batch_body, batch_type, shard_index
 from gridswarm.timeline import refs_at
 from gridswarm.wire import Drop, DropCounter, Rejected, decode, encode
 
@@ -55,14 +56,18 @@ class Agent:
         self.p = self.pop.rows(self.rows)
         self.x = self.pop.x0[np.asarray(self.rows)].copy()
         self.drops = DropCounter(log=lambda s: _log(f"[{', '.join(self.ids)}] {s}"))
+        launch = scenario.launch
+        batches = shard_index(self.pop.ids, launch.agents_per_process) if launch.batch else {}
+        self.batch = launch.batch and len(self.ids) > 1
         self.tables = {
             ch: NeighbourTable(self.pop.ids, self.pop.in_neighbours(ch, self.rows), fields, mt.name, ch,
-                               drops=self.drops)
+                               drops=self.drops, batches=batches)
             for ch, mt in self.family.channels.items()
             if (fields := self.family.coupled.get(ch))
         }
         self.listens = {ch: self.pop.listens[ch][np.asarray(self.rows)] for ch in self.tables}
-        self.published: Counter[str] = Counter()
+        self.published: Counter[str] = Counter()  # messages per own key
+        self.carried: Counter[str] = Counter()  # messages carrying each agent's data (batches count for all)
         self.steps_done = 0
         self._run_info: dict[str, Any] | None = None
         self._run_event = threading.Event()
@@ -140,6 +145,7 @@ class Agent:
         pub = self.pubs[(agent, channel)]
         pub.put(encode(type_, agent, seq, t_sim, body))
         self.published[str(pub.key_expr)] += 1
+        self.carried[agent] += 1
 
     def join(self) -> None:
         self.membership.join(self.scenario.timing.join_timeout_s)
@@ -165,6 +171,11 @@ class Agent:
 
     def _publish_state(self, k: int, t_sim: float) -> None:
         for ch, fields in self.family.fields(self.x, self.p).items():
+            if self.batch:
+                type_ = batch_type(self.family.channels[ch]).name
+                self._put(self.ids[0], ch, type_, k, t_sim, batch_body(self.ids, fields))
+                self.carried.update(self.ids[1:])
+                continue
             type_ = self.family.channels[ch].name
             for a, body in zip(self.ids, bodies(fields), strict=True):
                 self._put(a, ch, type_, k, t_sim, body)
@@ -202,7 +213,7 @@ class Agent:
             mine = {k: v for k, v in self.published.items() if k.startswith(key(self.run, a, ""))}
             body = {
                 "state": state, "pid": os.getpid(), "host": socket.gethostname(),
-                "published": sum(mine.values()), "received": received, "dropped": self.drops.by_reason(),
+                "published": self.carried[a], "received": received, "dropped": self.drops.by_reason(),
                 "overruns": self.clock.overruns if self.clock else 0, "steps": self.steps_done,
                 "published_by_key": mine,
             }

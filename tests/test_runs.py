@@ -87,11 +87,16 @@ def test_demo_on_its_embedded_default(tmp_path: Path) -> None:
     assert "kuramoto/1" in proc.stdout and "recorded" in proc.stdout
 
 
-def test_shard_hosts_equal_the_engine(runs: dict[str, Path], tmp_path: Path) -> None:
-    """Three processes carrying 3 + 3 + 2 agents, each with its own id and keys: still the engine's bits."""
+@pytest.mark.parametrize("batch", [False, True])
+def test_shard_hosts_equal_the_engine(runs: dict[str, Path], tmp_path: Path, batch: bool) -> None:
+    """Three processes carrying 3 + 3 + 2 agents, each with its own id and keys — sending a message per agent, or
+    one batch per shard — still give the engine's bits."""
     out = tmp_path / "shards"
     gridswarm("run", str(Path(__file__).parents[1] / "scenarios" / "kuramoto.toml"), "--mode", "lockstep",
-              "--set", "launch.agents_per_process=3", "--out", str(out))
+              "--set", "launch.agents_per_process=3", "--set", f"launch.batch={str(batch).lower()}", "--out", str(out))
     s = summary(out)
     assert len({a["pid"] for a in s["agents"]}) == 3
+    assert all(a["published"] >= 401 for a in s["agents"])
     assert np.max(np.abs(_phases(out) - _phases(runs["engine"]))) <= 1e-12
+    batches = sum(1 for m in iter_messages(out / "run.mcap") if m.envelope and m.envelope.type.endswith(".batch"))
+    assert batches == (3 * 401 if batch else 0)

@@ -1,0 +1,76 @@
+"""The neighbour table in-process (unit level): lockstep history, real-time latest, link statistics, batches."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gridswarm.agents.kuramoto import STATE
+from gridswarm.errors import StepTimeoutError
+from gridswarm.neighbours import NeighbourTable
+from gridswarm.shards import batch_body, batch_type
+from gridswarm.wire import encode
+
+pytestmark = pytest.mark.timeout(30)
+IDS = [f"kuramoto/{i}" for i in range(1, 7)]
+RUN = "t"
+
+
+def _key(agent: str) -> str:
+    return f"gs/{RUN}/{agent}/state"
+
+
+def _msg(agent: str, seq: int, phase: float) -> bytes:
+    return encode(STATE.name, agent, seq, seq * 0.01, {"phase": phase, "omega": 1.0})
+
+
+def _table(**kw: object) -> NeighbourTable:
+    return NeighbourTable(IDS, [1, 2], ["phase"], STATE.name, "state", **kw)
+
+
+def test_lockstep_reads_exactly_the_previous_step_even_when_overtaken() -> None:
+    t = _table()
+    for seq in (4, 5):
+        t.on_sample(_key("kuramoto/2"), _msg("kuramoto/2", seq, 0.1 * seq))
+        t.on_sample(_key("kuramoto/3"), _msg("kuramoto/3", seq, 0.2 * seq))
+    u, heard = t.inputs_at(4, timeout_s=1)
+    assert u["phase"][0, 1] == pytest.approx(0.4) and u["phase"][0, 2] == pytest.approx(0.8)
+    assert heard.tolist() == [False, True, True, False, False, False]
+    with pytest.raises(StepTimeoutError, match="kuramoto/2, kuramoto/3"):
+        t.inputs_at(6, timeout_s=0.05)
+
+
+def test_latest_masks_unheard_neighbours_and_ignores_non_neighbours() -> None:
+    t = _table()
+    t.on_sample(_key("kuramoto/2"), _msg("kuramoto/2", 0, 1.5))
+    t.on_sample(_key("kuramoto/5"), _msg("kuramoto/5", 0, 2.5))  # known agent, not a neighbour
+    u, heard = t.latest()
+    assert heard.tolist() == [False, True, False, False, False, False] and u["phase"][0, 1] == 1.5
+    assert t.received == 1 and t.drops.total() == 0
+
+
+def test_link_statistics_count_gaps_duplicates_and_reordering() -> None:
+    t = _table()
+    for seq in (0, 1, 4, 4, 3):
+        t.on_sample(_key("kuramoto/2"), _msg("kuramoto/2", seq, 0.0))
+    report = t.link_report()
+    i = report["src"].index("kuramoto/2")
+    assert (report["received"][i], report["lost"][i], report["duplicated"][i], report["reordered"][i]) == (4, 1, 1, 1)
+    assert t.drops.by_reason() == {"duplicate": 1}
+    assert all(math.isfinite(v) for v in report["delay_p99_ms"])
+
+
+def test_spoofed_source_and_foreign_batches_are_rejected() -> None:
+    shards = {"kuramoto/1": IDS[:3], "kuramoto/4": IDS[3:]}
+    t = _table(batches=shards)
+    t.on_sample(_key("kuramoto/2"), _msg("kuramoto/3", 0, 1.0))  # src says 3 on 2's key
+    bt = batch_type(STATE).name
+    fields = {"phase": np.array([0.1, 0.2, 0.3]), "omega": np.ones(3)}
+    t.on_sample(_key("kuramoto/4"), encode(bt, "kuramoto/4", 0, 0.0, batch_body(IDS[:3], fields)))  # not its shard
+    t.on_sample(_key("kuramoto/2"), encode(bt, "kuramoto/2", 0, 0.0, batch_body(IDS[:3], fields)))  # not a leader
+    assert t.drops.by_reason() == {"src_mismatch": 2, "unknown_type": 1} and t.received == 0
+    t.on_sample(_key("kuramoto/1"), encode(bt, "kuramoto/1", 0, 0.0, batch_body(IDS[:3], fields)))
+    u, heard = t.inputs_at(0, timeout_s=1)
+    assert heard.tolist() == [False, True, True, False, False, False] and u["phase"][0, 2] == 0.3
