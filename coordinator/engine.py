@@ -20,7 +20,8 @@ import numpy as np
 from gridswarm.config import Scenario
 from gridswarm.coordinator.metadata import run_metadata, scenario_attachment
 from gridswarm.coordinator.recorder import McapRecorder
-from gridswarm.family import Family, Population, Published, bodies, family
+from gridswarm.family import Family, Population, Published, bodies, family, impairment
+from gridswarm.impair import EngineExchange
 from gridswarm.names import key
 from gridswarm.timeline import step_refs
 from gridswarm.wire import encode
@@ -43,6 +44,11 @@ def simulate(scenario: Scenario, on_step: StepHook | None = None) -> tuple[Popul
     traj = np.empty((steps + 1, *x.shape))
     traj[0] = x
     published = fam.fields(x, pop.params)
+    impair = impairment(scenario, fam, pop)
+    exchanges = (
+        {ch: EngineExchange(impair, ch, pop.listens[ch], fields) for ch, fields in fam.coupled.items() if fields}
+        if impair is not None and impair.active else {}
+    )
     if on_step:
         on_step(0, published)
     for k in range(1, steps + 1):
@@ -50,7 +56,14 @@ def simulate(scenario: Scenario, on_step: StepHook | None = None) -> tuple[Popul
         if utility is not None:
             board = {ch: {f: v.astype(float) for f, v in fields.items()} for ch, fields in published.items()}
             refs = utility.refs(k, (k - 1) * dt, board, refs)
-        x = fam.step(x, neighbour_inputs(fam, published), pop.listens, refs, pop.params, (k - 1) * dt, dt)
+        if exchanges:
+            u, mask = {}, {}
+            for ch, ex in exchanges.items():
+                ex.push(k - 1, (k - 1) * dt, published[ch])
+                u[ch], mask[ch] = ex.inputs(k)
+        else:
+            u, mask = neighbour_inputs(fam, published), pop.listens
+        x = fam.step(x, u, mask, refs, pop.params, (k - 1) * dt, dt)
         traj[k] = x
         published = fam.fields(x, pop.params)
         if on_step:

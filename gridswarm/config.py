@@ -68,6 +68,50 @@ class LaunchConfig(Strict):
     batch: bool = Field(False, description="a shard host sends one message per channel and step for all its agents")
 
 
+class Burst(Strict):
+    """Gilbert–Elliott bursty loss: a good and a bad state per link."""
+
+    p_enter: float = Field(ge=0, le=1, description="P(good → bad) per message")
+    p_leave: float = Field(ge=0, le=1, description="P(bad → good) per message")
+    loss_bad: float = Field(1.0, ge=0, le=1)
+    loss_good: float = Field(0.0, ge=0, le=1)
+
+
+class Corruption(Strict):
+    """Malicious data on a link: a field's value is biased and/or noised between start and end (s)."""
+
+    field: str
+    bias: float = 0.0
+    noise: float = Field(0.0, ge=0, description="standard deviation of added Gaussian noise")
+    start: float = Field(0.0, ge=0)
+    end: float = math.inf
+
+
+class LinkRule(Strict):
+    """Impairment of the links it matches; the first matching rule governs a link. Globs over agent ids."""
+
+    channel: str | None = Field(None, description="channel glob; default: every communication channel")
+    src: str = "*"
+    dst: str = "*"
+    delay_s: float = Field(0.0, ge=0, description="constant delay, s")
+    jitter: Literal["none", "uniform", "exponential", "normal"] = "none"
+    jitter_s: float = Field(0.0, ge=0, description="jitter scale, s (uniform: width; exponential: mean; normal: σ)")
+    loss: float = Field(0.0, ge=0, le=1, description="Bernoulli loss probability")
+    burst: Burst | None = None
+    duplicate: float = Field(0.0, ge=0, le=1)
+    down: list[tuple[float, float]] = Field(default_factory=list, description="link-down windows [t0, t1), s")
+    corrupt: Corruption | None = None
+
+    def jitter_bound(self) -> float:
+        return {"none": 0.0, "uniform": 1.0, "exponential": 5.0, "normal": 4.0}[self.jitter] * self.jitter_s
+
+
+class NetConfig(Strict):
+    mode: Literal["none", "emulated"] = "none"
+    seed: int | None = Field(None, ge=0, description="default: run.seed")
+    links: list[LinkRule] = Field(default_factory=list)
+
+
 class TimelineEntry(Strict):
     t: float = Field(ge=0, description="simulated time, s")
     name: str = "set"
@@ -90,6 +134,7 @@ class Scenario(Strict):
     timing: TimingConfig = TimingConfig()
     record: RecordConfig = RecordConfig()
     launch: LaunchConfig = LaunchConfig()
+    net: NetConfig = NetConfig()
     refs: dict[str, float] = Field(default_factory=dict, description="initial references")
     timeline: list[TimelineEntry] = Field(default_factory=list)
 

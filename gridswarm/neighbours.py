@@ -1,8 +1,10 @@
-"""The neighbour table: what an agent knows of its in-neighbours, filled from Zenoh callbacks.
+"""The neighbour table: what the agents of one process know of their in-neighbours on one channel.
 
-Per neighbour it keeps the last few values by seq (lockstep asks for exactly step k−1, which a fast neighbour
-may already have overtaken with step k), the latest value with its age, and link statistics. Every sample
-passes `gridswarm.wire.decode`; a bad one is counted per source and reason and never raised.
+Filled from Zenoh callbacks. Per neighbour it keeps the last few values by seq (lockstep asks for exactly step
+k−1, which a fast neighbour may already have overtaken with step k), the newest value and when it came, and
+link statistics per (receiving agent, source). Every sample passes `gridswarm.wire.decode`; a bad one is
+counted per source and reason and never raised. With emulated impairments (`gridswarm.impair`) each
+receiving row gets its own fate per message and its own choice of value (see that module for the rules).
 """
 
 from __future__ import annotations
@@ -10,57 +12,26 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from gridswarm.errors import StepTimeoutError
+from gridswarm.impair import Impairment
+from gridswarm.links import LinkStats, report
 from gridswarm.names import split_key
 from gridswarm.shards import BATCH_SUFFIX, unbatch
 from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, DropCounter, Rejected, decode
 
-_DELAY_WINDOW = 2048  # delays kept per link for the percentiles
-
-
-@dataclass
-class LinkStats:
-    """One incoming link, measured at the receiver (delay = receive wall time − sender's t_pub)."""
-
-    received: int = 0
-    lost: int = 0
-    duplicated: int = 0
-    reordered: int = 0
-    max_seq: int = -1
-    delays_ms: np.ndarray = field(default_factory=lambda: np.zeros(_DELAY_WINDOW))
-    n_delays: int = 0
-
-    def observe(self, seq: int, delay_ms: float) -> None:
-        self.received += 1
-        if seq > self.max_seq:
-            if self.max_seq >= 0:
-                self.lost += seq - self.max_seq - 1
-            self.max_seq = seq
-        else:
-            self.reordered += 1
-            self.lost = max(0, self.lost - 1)  # a late arrival fills a gap counted as lost
-        self.delays_ms[self.n_delays % _DELAY_WINDOW] = delay_ms
-        self.n_delays += 1
-
-    def percentiles(self) -> tuple[float, float, float]:
-        d = self.delays_ms[: min(self.n_delays, _DELAY_WINDOW)]
-        if d.size == 0:
-            return (0.0, 0.0, 0.0)
-        p50, p99 = np.percentile(d, [50, 99])
-        return (float(p50), float(p99), float(d.max()))
+Values = tuple[float, ...]
 
 
 class NeighbourTable:
-    """Inputs of one agent. ``on_sample`` runs on Zenoh's threads; the agent loop reads under the same lock."""
+    """``on_sample`` runs on Zenoh's threads; the agent loop reads under the same lock."""
 
     def __init__(
         self,
         ids: Sequence[str],
-        neighbours: Sequence[int],
+        listens: np.ndarray | Sequence[int],
         fields: Sequence[str],
         expected_type: str,
         channel: str,
@@ -68,29 +39,44 @@ class NeighbourTable:
         max_bytes: int = MAX_PAYLOAD_BYTES,
         drops: DropCounter | None = None,
         batches: Mapping[str, Sequence[str]] | None = None,
+        impair: Impairment | None = None,
+        rows: Sequence[int] | None = None,
     ) -> None:
-        """``batches``: first agent of each shard → its agents, when shards send batches (see gridswarm.shards)."""
+        """``listens``: (n, N) bool rows of this process's agents (or, for one agent, its neighbour indices);
+        ``rows``: those agents' indices in the population (needed with ``impair``); ``batches``: first agent of
+        each shard → its agents, when shards send batches (see gridswarm.shards)."""
         self.ids = list(ids)
         self.column = {a: j for j, a in enumerate(self.ids)}
-        self.neighbours = list(neighbours)
+        n_all = len(self.ids)
+        if not isinstance(listens, np.ndarray):
+            row = np.zeros((1, n_all), dtype=bool)
+            row[0, list(listens)] = True
+            listens = row
+        self.listens = listens.astype(bool)
+        self.rows = list(rows) if rows is not None else list(range(self.listens.shape[0]))
+        self.neighbours = [int(j) for j in np.flatnonzero(self.listens.any(axis=0))]
         self.neighbour_ids = {self.ids[j] for j in self.neighbours}
         self.fields = list(fields)
         self.expected_type = expected_type
+        self.batch_type = expected_type + BATCH_SUFFIX
         self.channel = channel
-        self.history = history
+        self.impair = impair if impair is not None and impair.active else None
+        self.history = max(history, self.impair.history_steps() + 2) if self.impair else history
         self.max_bytes = max_bytes
         self.drops = drops if drops is not None else DropCounter()
         self.batches = dict(batches or {})
-        self.batch_type = expected_type + BATCH_SUFFIX
-        self.links: dict[str, LinkStats] = {self.ids[j]: LinkStats() for j in self.neighbours}
         self.received = 0
-        self._by_seq: dict[int, dict[int, tuple[float, ...]]] = {j: {} for j in self.neighbours}
-        self._latest: dict[int, tuple[int, tuple[float, ...]]] = {}
+        self._listeners = {j: [int(r) for r in np.flatnonzero(self.listens[:, j])] for j in self.neighbours}
+        self.links = {(r, j): LinkStats() for j, rs in self._listeners.items() for r in rs}
+        self._by_seq: dict[int, dict[int, Values]] = {j: {} for j in self.neighbours}
+        self._latest: dict[int, tuple[int, Values]] = {}
         self._heard_ns: dict[int, int] = {}
+        # impaired: per (row, column) the usable messages seq → (usable at step, visible at ns, values)
+        self._usable: dict[tuple[int, int], dict[int, tuple[int, int, Values]]] = {p: {} for p in self.links}
+        self._chosen: dict[tuple[int, int], tuple[int, Values]] = {}
         self._cond = threading.Condition()
-        n = len(self.ids)
-        self._u = {f: np.zeros((1, n)) for f in self.fields}
-        self._heard = np.zeros(n, dtype=bool)
+        self._u = {f: np.zeros((1, n_all)) for f in self.fields}
+        self._heard = np.zeros(n_all, dtype=bool)
 
     # -- the callback side -------------------------------------------------------------------------------
     def on_sample(self, key_expr: str, payload: bytes) -> None:
@@ -114,56 +100,108 @@ class NeighbourTable:
             except Rejected as exc:
                 self.drops.count(source, exc.reason, exc.detail)
                 return
-            delay_ms = (recv_ns - env.t_pub) / 1e6
             for agent, values in entries:
                 if agent in self.neighbour_ids:  # others are legitimate, just not listened to
-                    self._store(agent, env.seq, values, delay_ms, recv_ns)
+                    self._store(self.column[agent], env.seq, env.t_sim, env.t_pub, values, recv_ns)
             self._cond.notify_all()
 
-    def _store(self, agent: str, seq: int, values: tuple[float, ...], delay_ms: float, recv_ns: int) -> None:
-        j = self.column[agent]
+    def _store(self, j: int, seq: int, t_sim: float, t_pub: int, values: Values, recv_ns: int) -> None:
         past = self._by_seq[j]
         if seq in past:
-            self.links[agent].duplicated += 1
-            self.drops.count(agent, Drop.DUPLICATE, f"seq {seq}")
+            for r in self._listeners[j]:
+                self.links[(r, j)].duplicated += 1
+            self.drops.count(self.ids[j], Drop.DUPLICATE, f"seq {seq}")
             return
         past[seq] = values
         if len(past) > self.history:
             del past[min(past)]
-        latest = self._latest.get(j)
-        if latest is None or seq > latest[0]:
+        if self._latest.get(j, (-1,))[0] < seq:
             self._latest[j] = (seq, values)
             self._heard_ns[j] = recv_ns
-        self.links[agent].observe(seq, delay_ms)
         self.received += 1
+        transport_ms = (recv_ns - t_pub) / 1e6
+        if self.impair is None:
+            for r in self._listeners[j]:
+                self.links[(r, j)].observe(seq, transport_ms)
+            return
+        self._store_impaired(j, seq, t_sim, values, recv_ns, transport_ms)
+
+    def _store_impaired(
+        self, j: int, seq: int, t_sim: float, values: Values, recv_ns: int, transport_ms: float
+    ) -> None:
+        listeners = self._listeners[j]
+        dst = np.array([self.rows[r] for r in listeners])
+        fate = self.impair.fate(self.channel, dst, np.full(dst.shape, j), seq, t_sim)
+        steps = self.impair.delay_steps(fate.delay_s)
+        for i, r in enumerate(listeners):
+            if fate.lost[i]:
+                continue  # the seq gap in this link's statistics records it
+            vals = values
+            field = self.impair.corrupted_field(self.channel, int(dst[i]), j)
+            if field is not None and fate.bias[i] != 0 and field in self.fields:
+                f = self.fields.index(field)
+                vals = (*values[:f], values[f] + float(fate.bias[i]), *values[f + 1 :])
+            usable = self._usable[(r, j)]
+            usable[seq] = (seq + int(steps[i]), recv_ns + int(fate.delay_s[i] * 1e9), vals)
+            if len(usable) > self.history:
+                del usable[min(usable)]
+            self.links[(r, j)].observe(seq, transport_ms + 1e3 * float(fate.delay_s[i]))
+            if fate.duplicated[i]:
+                self.links[(r, j)].duplicated += 1
 
     # -- the agent-loop side -----------------------------------------------------------------------------
-    def _fill(self, chosen: Mapping[int, tuple[float, ...]]) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        """Inputs as the model takes them: field → (1, N) values, and (N,) whether each column was heard."""
+    def _fill(self, chosen: Mapping[int, Values]) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """field → (1, N) values and the (n, N) mask, when every row sees the same values."""
         self._heard[:] = False
         for j, values in chosen.items():
             self._heard[j] = True
             for f, v in zip(self.fields, values, strict=True):
                 self._u[f][0, j] = v
-        return {f: a.copy() for f, a in self._u.items()}, self._heard.copy()
+        return {f: a.copy() for f, a in self._u.items()}, self.listens & self._heard[None, :]
+
+    def _fill_rows(self, usable_now) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """field → (n, N) values and the (n, N) mask, each row choosing per link (impaired)."""
+        n, n_all = self.listens.shape
+        u = {f: np.zeros((n, n_all)) for f in self.fields}
+        mask = np.zeros((n, n_all), dtype=bool)
+        for (r, j), usable in self._usable.items():
+            best = self._chosen.get((r, j), (-1, ()))
+            for s, entry in usable.items():
+                if s > best[0] and usable_now(s, entry):
+                    best = (s, entry[2])
+            if best[0] >= 0:
+                self._chosen[(r, j)] = best
+                mask[r, j] = True
+                for f, v in zip(self.fields, best[1], strict=True):
+                    u[f][r, j] = v
+        return u, mask
 
     def inputs_at(self, seq: int, timeout_s: float) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        """Lockstep: every in-neighbour's value of exactly ``seq``, waiting up to ``timeout_s``."""
+        """Lockstep: every in-neighbour's value of exactly ``seq`` (waiting up to ``timeout_s`` for it to
+        arrive); impaired, per link the newest value usable by step ``seq``, else the one used before."""
         deadline = time.monotonic() + timeout_s
         with self._cond:
             while True:
                 missing = [j for j in self.neighbours if seq not in self._by_seq[j]]
                 if not missing:
-                    return self._fill({j: self._by_seq[j][seq] for j in self.neighbours})
+                    break
                 left = deadline - time.monotonic()
                 if left <= 0:
                     raise StepTimeoutError(seq, [self.ids[j] for j in missing], timeout_s)
                 self._cond.wait(left)
+            if self.impair is None:
+                return self._fill({j: self._by_seq[j][seq] for j in self.neighbours})
+            oldest = seq - self.impair.history_steps()
+            return self._fill_rows(lambda s, e: oldest <= s <= seq and e[0] <= seq)
 
     def latest(self) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        """Real time: the newest value heard from each in-neighbour; unheard ones are masked out."""
+        """Real time: the newest value heard (impaired: visible by now) from each in-neighbour; unheard ones are
+        masked out."""
         with self._cond:
-            return self._fill({j: v for j, (_, v) in self._latest.items()})
+            if self.impair is None:
+                return self._fill({j: v for j, (_, v) in self._latest.items()})
+            now = time.time_ns()
+            return self._fill_rows(lambda s, e: e[1] <= now)
 
     def ages_s(self) -> dict[str, tuple[int, float]]:
         """Per heard neighbour: (seq of its newest value, seconds since that value arrived)."""
@@ -171,18 +209,7 @@ class NeighbourTable:
         with self._cond:
             return {self.ids[j]: (seq, (now - self._heard_ns[j]) / 1e9) for j, (seq, _) in self._latest.items()}
 
-    def link_report(self) -> dict[str, list]:
+    def link_report(self, row: int = 0) -> dict[str, list]:
+        """Incoming links of the process's ``row``-th agent."""
         with self._cond:
-            names = sorted(self.links)
-            stats = [self.links[n] for n in names]
-            pct = [s.percentiles() for s in stats]
-            return {
-                "src": names,
-                "received": [s.received for s in stats],
-                "lost": [s.lost for s in stats],
-                "duplicated": [s.duplicated for s in stats],
-                "reordered": [s.reordered for s in stats],
-                "delay_p50_ms": [p[0] for p in pct],
-                "delay_p99_ms": [p[1] for p in pct],
-                "delay_max_ms": [p[2] for p in pct],
-            }
+            return report({self.ids[j]: s for (r, j), s in self.links.items() if r == row})

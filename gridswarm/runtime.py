@@ -27,7 +27,7 @@ from gridswarm import messages
 from gridswarm.clock import ABORT, LockstepClock, RealtimeClock, Tick
 from gridswarm.config import Scenario
 from gridswarm.errors import GridswarmError, RunAborted
-from gridswarm.family import bodies, family
+from gridswarm.family import bodies, family, impairment
 from gridswarm.names import COORDINATOR, coord_key, family_keys, key
 from gridswarm.neighbours import NeighbourTable
 from gridswarm.participants import Membership, expected_participants
@@ -59,13 +59,13 @@ class Agent:
         launch = scenario.launch
         batches = shard_index(self.pop.ids, launch.agents_per_process) if launch.batch else {}
         self.batch = launch.batch and len(self.ids) > 1
+        impair = impairment(scenario, self.family, self.pop)
         self.tables = {
-            ch: NeighbourTable(self.pop.ids, self.pop.in_neighbours(ch, self.rows), fields, mt.name, ch,
-                               drops=self.drops, batches=batches)
+            ch: NeighbourTable(self.pop.ids, self.pop.listens[ch][np.asarray(self.rows)], fields, mt.name, ch,
+                               drops=self.drops, batches=batches, impair=impair, rows=self.rows)
             for ch, mt in self.family.channels.items()
             if (fields := self.family.coupled.get(ch))
         }
-        self.listens = {ch: self.pop.listens[ch][np.asarray(self.rows)] for ch in self.tables}
         self.published: Counter[str] = Counter()  # messages per own key
         self.carried: Counter[str] = Counter()  # messages carrying each agent's data (batches count for all)
         self.steps_done = 0
@@ -163,10 +163,9 @@ class Agent:
         u, mask = {}, {}
         lockstep = isinstance(self.clock, LockstepClock)
         for ch, table in self.tables.items():
-            values, heard = (
+            u[ch], mask[ch] = (
                 table.inputs_at(k - 1, self.scenario.timing.step_timeout_s) if lockstep else table.latest()
             )
-            u[ch], mask[ch] = values, self.listens[ch] & heard[None, :]
         return u, mask
 
     def _publish_state(self, k: int, t_sim: float) -> None:
@@ -182,9 +181,8 @@ class Agent:
 
     def _publish_links(self, seq: int, t_sim: float) -> None:
         for ch, table in self.tables.items():
-            report = table.link_report()
-            for a in self.ids:  # one process, one set of incoming links: each agent reports them
-                self._put(a, "links", messages.LINKS.name, seq, t_sim, {**report, "channel": ch})
+            for row, a in enumerate(self.ids):
+                self._put(a, "links", messages.LINKS.name, seq, t_sim, {**table.link_report(row), "channel": ch})
 
     def loop(self) -> None:
         dt = self.scenario.run.dt

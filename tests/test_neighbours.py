@@ -37,7 +37,7 @@ def test_lockstep_reads_exactly_the_previous_step_even_when_overtaken() -> None:
         t.on_sample(_key("kuramoto/3"), _msg("kuramoto/3", seq, 0.2 * seq))
     u, heard = t.inputs_at(4, timeout_s=1)
     assert u["phase"][0, 1] == pytest.approx(0.4) and u["phase"][0, 2] == pytest.approx(0.8)
-    assert heard.tolist() == [False, True, True, False, False, False]
+    assert heard[0].tolist() == [False, True, True, False, False, False]
     with pytest.raises(StepTimeoutError, match="kuramoto/2, kuramoto/3"):
         t.inputs_at(6, timeout_s=0.05)
 
@@ -47,7 +47,7 @@ def test_latest_masks_unheard_neighbours_and_ignores_non_neighbours() -> None:
     t.on_sample(_key("kuramoto/2"), _msg("kuramoto/2", 0, 1.5))
     t.on_sample(_key("kuramoto/5"), _msg("kuramoto/5", 0, 2.5))  # known agent, not a neighbour
     u, heard = t.latest()
-    assert heard.tolist() == [False, True, False, False, False, False] and u["phase"][0, 1] == 1.5
+    assert heard[0].tolist() == [False, True, False, False, False, False] and u["phase"][0, 1] == 1.5
     assert t.received == 1 and t.drops.total() == 0
 
 
@@ -73,4 +73,4 @@ def test_spoofed_source_and_foreign_batches_are_rejected() -> None:
     assert t.drops.by_reason() == {"src_mismatch": 2, "unknown_type": 1} and t.received == 0
     t.on_sample(_key("kuramoto/1"), encode(bt, "kuramoto/1", 0, 0.0, batch_body(IDS[:3], fields)))
     u, heard = t.inputs_at(0, timeout_s=1)
-    assert heard.tolist() == [False, True, True, False, False, False] and u["phase"][0, 2] == 0.3
+    assert heard[0].tolist() == [False, True, True, False, False, False] and u["phase"][0, 2] == 0.3

@@ -1,0 +1,58 @@
+"""Link statistics, measured at the receiver: received, lost (seq gaps), duplicated, reordered, delay."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+_DELAY_WINDOW = 2048  # delays kept per link for the percentiles
+
+
+@dataclass
+class LinkStats:
+    """One incoming link (delay = when the value became usable − sender's t_pub)."""
+
+    received: int = 0
+    lost: int = 0
+    duplicated: int = 0
+    reordered: int = 0
+    max_seq: int = -1
+    delays_ms: np.ndarray = field(default_factory=lambda: np.zeros(_DELAY_WINDOW))
+    n_delays: int = 0
+
+    def observe(self, seq: int, delay_ms: float) -> None:
+        self.received += 1
+        if seq > self.max_seq:
+            if self.max_seq >= 0:
+                self.lost += seq - self.max_seq - 1
+            self.max_seq = seq
+        else:
+            self.reordered += 1
+            self.lost = max(0, self.lost - 1)  # a late arrival fills a gap counted as lost
+        self.delays_ms[self.n_delays % _DELAY_WINDOW] = delay_ms
+        self.n_delays += 1
+
+    def percentiles(self) -> tuple[float, float, float]:
+        d = self.delays_ms[: min(self.n_delays, _DELAY_WINDOW)]
+        if d.size == 0:
+            return (0.0, 0.0, 0.0)
+        p50, p99 = np.percentile(d, [50, 99])
+        return (float(p50), float(p99), float(d.max()))
+
+
+def report(links: dict[str, LinkStats]) -> dict[str, list]:
+    """Body of an ``agent.links`` message."""
+    names = sorted(links)
+    stats = [links[n] for n in names]
+    pct = [s.percentiles() for s in stats]
+    return {
+        "src": names,
+        "received": [s.received for s in stats],
+        "lost": [s.lost for s in stats],
+        "duplicated": [s.duplicated for s in stats],
+        "reordered": [s.reordered for s in stats],
+        "delay_p50_ms": [p[0] for p in pct],
+        "delay_p99_ms": [p[1] for p in pct],
+        "delay_max_ms": [p[2] for p in pct],
+    }
