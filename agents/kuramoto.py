@@ -106,8 +106,19 @@ class KuramotoFamily:
     def fields(self, x: Array, p: Mapping[str, Array]) -> Published:
         return {"state": {"phase": x, "omega": p["omega"]}}
 
+    default_metric: ClassVar[str] = "R_final"
+
     def utility(self, scenario, population: Population) -> None:
         return None  # the coordinator only relays K from the timeline
+
+    def metrics(self, scenario, mcap) -> dict[str, float]:
+        """From the recording: order parameter at the end and averaged over the last tenth of the run."""
+        from gridswarm.coordinator.recording import trajectories
+
+        tr = trajectories(mcap, STATE.name, "phase")
+        phases = np.stack([tr[a].value for a in sorted(tr)], axis=1)
+        r = np.abs(np.exp(1j * phases).mean(axis=1))
+        return {"R_final": float(r[-1]), "R_last_tenth": float(r[-max(1, len(r) // 10) :].mean())}
 
 
 FAMILY = KuramotoFamily()

@@ -143,6 +143,7 @@ def router(
 # heavy imports inside its commands (every agent process starts through this CLI).
 _PLUGINS = (
     "gridswarm.coordinator.cli_reproduce",
+    "gridswarm.coordinator.cli_sweep",
     "gridswarm.coordinator.cli_view",
     "gridswarm.coordinator.cli_net",
     "gridswarm.coordinator.cli_compose",

@@ -1,0 +1,134 @@
+"""Parameter sweeps over network impairments: every grid point is one run, its key metric read back from the
+recording, the whole grid a table and a heat map.
+
+Grid axes are ``name=v1,v2,…`` with units: ``delay=0,100ms,0.25s`` (emulated constant delay on every
+communication link), ``loss=0,5%,0.1`` (Bernoulli loss), ``jitter=0,50ms`` (uniform jitter) — or any scenario
+value by its dotted path (``kuramoto.coupling=1,2,4``).
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import re
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gridswarm.errors import GridswarmError
+
+_UNITS = {"ms": 1e-3, "s": 1.0, "%": 1e-2, "": 1.0}
+_NET_AXES = {"delay": "delay_s", "loss": "loss", "jitter": "jitter_s"}
+
+
+class SweepError(GridswarmError):
+    pass
+
+
+@dataclass(frozen=True)
+class Axis:
+    name: str
+    values: tuple[float, ...]
+    labels: tuple[str, ...]
+
+
+def parse_axis(text: str) -> Axis:
+    """``delay=0,100ms,250ms`` → Axis("delay", (0.0, 0.1, 0.25), labels)."""
+    name, sep, raw = text.partition("=")
+    if not sep or not raw:
+        raise SweepError(f"grid axis {text!r}: expected name=v1,v2,…")
+    values, labels = [], []
+    for item in raw.split(","):
+        m = re.fullmatch(r"\s*([-+0-9.eE]+)\s*(ms|s|%)?\s*", item)
+        if m is None:
+            raise SweepError(f"grid axis {name}: cannot read value {item!r} (e.g. 250ms, 10%, 0.5)")
+        values.append(float(m.group(1)) * _UNITS[m.group(2) or ""])
+        labels.append(item.strip())
+    return Axis(name.strip(), tuple(values), tuple(labels))
+
+
+def overrides_for(point: dict[str, float]) -> list[str]:
+    """Scenario overrides of one grid point. Impairment axes become one rule on every communication link."""
+    rule: dict[str, Any] = {}
+    sets = []
+    for name, value in point.items():
+        if name in _NET_AXES:
+            rule[_NET_AXES[name]] = value
+        else:
+            sets.append(f"{name}={value!r}")
+    if rule:
+        if "jitter_s" in rule:
+            rule["jitter"] = "uniform"
+        inline = ", ".join(f"{k} = {json.dumps(v)}" for k, v in rule.items())
+        sets += ["net.mode=emulated", f"net.links=[{{ {inline} }}]"]
+    return sets
+
+
+def run_grid(
+    scenario: Path, axes: list[Axis], mode: str, out: Path, metric: str,
+    on_point: Callable[[dict[str, float]], None] | None = None,
+) -> dict[str, Any]:
+    """Run every point; returns {"axes", "metric", "values" (nested as the grid), "points"}."""
+    from gridswarm.coordinator.launcher import launch, resolve
+    from gridswarm.family import family
+
+    results = []
+    shape = tuple(len(a.values) for a in axes)
+    grid = np.full(shape, np.nan)
+    for index in itertools.product(*(range(n) for n in shape)):
+        point = {a.name: a.values[i] for a, i in zip(axes, index, strict=True)}
+        folder = out / "_".join(f"{a.name}{a.labels[i]}" for a, i in zip(axes, index, strict=True)).replace("%", "pct")
+        resolved = resolve(scenario, mode, overrides_for(point))  # type: ignore[arg-type]
+        launch(resolved, folder)
+        metrics = metrics_of(family(resolved.run.family), resolved, folder)
+        if metric not in metrics:
+            raise SweepError(f"metric {metric!r} unknown; this family offers: {', '.join(sorted(metrics))}")
+        grid[index] = metrics[metric]
+        results.append({"point": point, "folder": str(folder), "metrics": metrics})
+        if on_point:
+            on_point(point)
+    return {"axes": [{"name": a.name, "values": list(a.values), "labels": list(a.labels)} for a in axes],
+            "metric": metric, "values": grid.tolist(), "points": results}
+
+
+def metrics_of(fam: Any, scenario: Any, folder: Path) -> dict[str, float]:
+    """A family's key metrics from a run's recording (its ``metrics(scenario, mcap)`` method)."""
+    fn = getattr(fam, "metrics", None)
+    if fn is None:
+        raise SweepError(f"family {fam.name!r} defines no metrics to sweep")
+    return dict(fn(scenario, folder / "run.mcap"))
+
+
+def heat_map(result: dict[str, Any], path: Path) -> None:
+    """One PNG: a heat map for two axes, a line for one."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    values = np.array(result["values"], dtype=float)
+    axes = result["axes"]
+    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    if len(axes) == 1:
+        ax.plot(axes[0]["labels"], values, marker="o")
+        ax.set_xlabel(axes[0]["name"])
+        ax.set_ylabel(result["metric"])
+    elif len(axes) == 2:
+        image = ax.imshow(values, origin="lower", aspect="auto", cmap="viridis")
+        ax.set_xticks(range(len(axes[1]["labels"])), axes[1]["labels"])
+        ax.set_yticks(range(len(axes[0]["labels"])), axes[0]["labels"])
+        ax.set_xlabel(axes[1]["name"])
+        ax.set_ylabel(axes[0]["name"])
+        middle = (np.nanmin(values) + np.nanmax(values)) / 2
+        for (i, j), v in np.ndenumerate(values):
+            ax.text(j, i, f"{v:.3g}", ha="center", va="center", color="black" if v > middle else "white", fontsize=8)
+        fig.colorbar(image, ax=ax, label=result["metric"])
+    else:
+        raise SweepError("a heat map shows one or two axes")
+    ax.set_title(f"{result['metric']} over the grid")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
