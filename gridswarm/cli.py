@@ -144,6 +144,7 @@ def router(
 _PLUGINS = (
     "gridswarm.coordinator.cli_reproduce",
     "gridswarm.coordinator.cli_sweep",
+    "gridswarm.coordinator.cli_tools",
     "gridswarm.coordinator.cli_view",
     "gridswarm.coordinator.cli_net",
     "gridswarm.coordinator.cli_compose",

@@ -1,0 +1,83 @@
+"""The wire decoder fuzzed (4 × 2 500 generated cases): random bytes, truncated and mutated msgpack, deep nesting, huge arrays, wrong types,
+NaN/inf, extreme values. Whatever arrives, `decode` returns an `Envelope` or raises `Rejected` — nothing else."""
+
+from __future__ import annotations
+
+import math
+
+import msgpack
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from gridswarm.agents.kuramoto import STATE
+from gridswarm.neighbours import NeighbourTable
+from gridswarm.wire import Envelope, Rejected, decode, encode
+
+pytestmark = pytest.mark.timeout(300)
+CASES = settings(max_examples=2500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+scalars = st.one_of(
+    st.none(), st.booleans(), st.integers(min_value=-(2**64), max_value=2**64 - 1),
+    st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=20), st.binary(max_size=20),
+)
+values = st.recursive(scalars, lambda inner: st.lists(inner, max_size=5) | st.dictionaries(st.text(max_size=5), inner,
+                                                                                            max_size=5), max_leaves=30)
+GOOD = msgpack.unpackb(encode(STATE.name, "kuramoto/1", 3, 0.03, {"phase": 1.0, "omega": 2.0}))
+
+
+def _decode_or_reject(payload: bytes) -> Envelope | None:
+    try:
+        env = decode(payload)
+    except Rejected:
+        return None
+    assert math.isfinite(env.t_sim) and env.seq >= 0
+    return env
+
+
+@CASES
+@given(st.binary(max_size=300))
+def test_random_bytes(payload: bytes) -> None:
+    _decode_or_reject(payload)
+
+
+@CASES
+@given(st.integers(min_value=0, max_value=80), st.binary(min_size=1, max_size=8), st.integers(0, 80))
+def test_truncated_and_mutated_envelopes(cut: int, junk: bytes, at: int) -> None:
+    raw = msgpack.packb(GOOD)
+    _decode_or_reject(raw[:cut])
+    _decode_or_reject(raw[:at] + junk + raw[at + len(junk) :])
+
+
+@CASES
+@given(st.dictionaries(st.sampled_from(["v", "type", "src", "seq", "t_sim", "t_pub", "body"]), values, max_size=7),
+       st.dictionaries(st.sampled_from(["phase", "omega", "x"]), values, max_size=3))
+def test_wrong_types_and_extreme_values(envelope: dict, body: dict) -> None:
+    msg = {**GOOD, **envelope}
+    if "body" not in envelope:
+        msg["body"] = {**GOOD["body"], **body}
+    try:
+        payload = msgpack.packb(msg, use_bin_type=True)
+    except (OverflowError, ValueError, TypeError):
+        return  # not representable in msgpack: cannot arrive on the wire either
+    env = _decode_or_reject(payload)
+    if env is not None:  # anything accepted is a valid kuramoto.state
+        assert isinstance(env.body["phase"], float | int) and 0.0 <= env.body["phase"] <= 2 * math.pi
+
+
+def test_deep_nesting_and_huge_arrays_are_rejected_cheaply() -> None:
+    head = msgpack.packb({k: v for k, v in GOOD.items() if k != "body"})
+    envelope = bytes([head[0] + 1]) + head[1:] + msgpack.packb("body")  # one more map entry: the body
+    deep = b"\x91" * 100_000 + msgpack.packb(1.0)  # 100 000 nested one-element arrays, beyond any packer
+    huge = msgpack.packb({"phase": 1.0, "omega": 1.0, "pad": [0.0] * 100_000})
+    for body in (deep, huge):
+        with pytest.raises(Rejected):
+            decode(envelope + body)
+
+
+@settings(max_examples=2500, deadline=None)
+@given(st.binary(max_size=200), st.sampled_from(["gs/r/kuramoto/2/state", "gs/r/kuramoto/99/state", "nonsense"]))
+def test_the_neighbour_table_never_raises(payload: bytes, key: str) -> None:
+    table = NeighbourTable(["kuramoto/1", "kuramoto/2"], [1], ["phase"], STATE.name, "state")
+    table.on_sample(key, payload)
+    assert table.received + table.drops.total() <= 1
