@@ -1,5 +1,6 @@
-"""The wire decoder fuzzed (4 × 2 500 generated cases): random bytes, truncated and mutated msgpack, deep nesting, huge arrays, wrong types,
-NaN/inf, extreme values. Whatever arrives, `decode` returns an `Envelope` or raises `Rejected` — nothing else."""
+"""The wire decoder fuzzed (4 × 2 500 generated cases): random bytes, truncated and mutated msgpack, deep
+nesting, huge arrays, wrong types, NaN/inf, extreme values. Whatever arrives, `decode` returns an `Envelope` or
+raises `Rejected` — nothing else."""
 
 from __future__ import annotations
 
