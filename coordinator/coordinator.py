@@ -21,7 +21,7 @@ import zenoh
 
 from gridswarm import messages
 from gridswarm.config import Scenario
-from gridswarm.errors import MissingAgentsError, StepTimeoutError
+from gridswarm.errors import MissingAgentsError, RunAborted, StepTimeoutError
 from gridswarm.family import family
 from gridswarm.names import COORDINATOR, coord_key, family_keys, split_key
 from gridswarm.participants import Membership, Presence, expected_participants
@@ -30,6 +30,7 @@ from gridswarm.timeline import refs_at, step_refs
 from gridswarm.wire import Drop, DropCounter, Rejected, decode, encode
 
 REALTIME_LEAD_S = 0.5  # the epoch is announced this far ahead so every agent starts on time
+LEAVE_GRACE_S = 0.5  # an agent that left may still have its closing report in flight
 
 
 class Coordinator:
@@ -56,6 +57,10 @@ class Coordinator:
         self._declared: list[Any] = []
         self.ticks = 0
         self.wall_s = 0.0
+        self.running = False
+        self.lost: dict[str, dict[str, int]] = {}  # agent → {"detected_ns", "step"}
+        self._last_step_s = float("inf")  # wall time from which agents may end normally
+        self._abort: str | None = None
         self._t_open = time.monotonic()
 
     def __enter__(self) -> Coordinator:
@@ -65,7 +70,7 @@ class Coordinator:
         self._declared.append(s.declare_subscriber(f"gs/{run}/*/*/status", self._on_status))
         self.pubs = {ch: s.declare_publisher(coord_key(run, ch)) for ch in ("run", "tick", "ref", "event", "status")}
         self._declared += list(self.pubs.values())
-        self.membership = Membership(s, run, COORDINATOR, expected_participants(self.scenario))
+        self.membership = Membership(s, run, COORDINATOR, expected_participants(self.scenario), self._on_leave)
         self.ready = Presence(s, run, expected_participants(self.scenario), "ready")
         return self
 
@@ -129,7 +134,45 @@ class Coordinator:
         if got is not None and got[1].type == messages.AGENT_STATUS.name:
             with self._cond:
                 self.statuses[got[0]] = got[1].body
+                self.lost.pop(got[0], None)  # it had only left a little ahead of its report
                 self._cond.notify_all()
+
+    def _on_leave(self, who: str, detected_ns: int) -> None:
+        """An expected participant's alive token went: the scenario's policy decides (faults.on_agent_lost).
+
+        Zenoh sends declarations ahead of data, so an agent that ends normally may be seen leaving just before
+        its last state and closing report arrive: a loss is revoked when the report comes, and an abort waits
+        `LEAVE_GRACE_S` for it."""
+        with self._cond:
+            if not self.running or who in self.statuses or who in self.lost or time.time() >= self._last_step_s:
+                return  # before the run, after its last step or its closing report: leaving is normal
+            if who not in self._column:  # the recorder: without it the run would lose data
+                self._abort = f"{who} lost at step {self.ticks}"
+            else:
+                self.lost[who] = {"detected_ns": detected_ns, "step": self.ticks}
+                if self.scenario.faults.on_agent_lost == "continue":
+                    print(f"coordinator: {who} lost at step {self.ticks}; continuing without it", flush=True)
+                else:
+                    threading.Timer(LEAVE_GRACE_S, self._abort_unless_reported, args=(who,)).start()
+            self._cond.notify_all()
+
+    def _abort_unless_reported(self, who: str) -> None:
+        with self._cond:
+            if who not in self.statuses and self.running:
+                self._abort = f"{who} lost at step {self.lost[who]['step']}"
+                self._cond.notify_all()
+
+    def _check_abort(self) -> None:
+        if self._abort is not None:
+            raise RunAborted(self._abort)
+
+    def _sleep_until(self, wall_s: float) -> None:
+        """Sleep, but wake at once for an abort."""
+        with self._cond:
+            while (left := wall_s - time.time()) > 0:
+                self._check_abort()
+                self._cond.wait(min(left, 0.2))
+            self._check_abort()
 
     # -- publishing ---------------------------------------------------------------------------------------
     def _put(self, channel: str, type_: str, seq: int, t_sim: float, body: dict[str, Any]) -> None:
@@ -149,6 +192,7 @@ class Coordinator:
             "run_id": self.run, "mode": self.scenario.mode, "epoch_ns": time.time_ns() + int(lead * 1e9),
             "seed": run.seed, "dt": run.dt, "steps": run.steps, "speed": run.speed,
         }
+        self.running = True
         self._put("run", messages.RUN.name, 0, 0.0, info)
         return info
 
@@ -156,11 +200,16 @@ class Coordinator:
         timeout = self.scenario.timing.step_timeout_s
         deadline = time.monotonic() + timeout
         with self._cond:
-            while min(int(s.min()) for s in self._latest_seq.values()) < k:
+            while True:
+                self._check_abort()
+                live = np.array([a not in self.lost for a in self.agents])
+                behind = np.min(np.stack(list(self._latest_seq.values())), axis=0)
+                if not live.any() or behind[live].min() >= k:
+                    return
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    behind = np.min(np.stack(list(self._latest_seq.values())), axis=0)
-                    raise StepTimeoutError(k, [a for a, s in zip(self.agents, behind, strict=True) if s < k], timeout)
+                    late = [a for a, s, ok in zip(self.agents, behind, live, strict=True) if ok and s < k]
+                    raise StepTimeoutError(k, late, timeout)
                 self._cond.wait(min(left, 0.5))
 
     def step_refs(self, k: int) -> dict[str, float]:
@@ -183,42 +232,50 @@ class Coordinator:
                 names = ", ".join(e.name for e in events if (k - 2) * dt < e.t <= (k - 1) * dt + 1e-12)
                 self._put("event", messages.EVENT.name, k, (k - 1) * dt, {"name": names or "set", "refs": refs})
             previous = refs
-            self._put("tick", messages.TICK.name, k, k * dt, {"k": k, "refs": refs})
+            tick: dict[str, Any] = {"k": k, "refs": refs}
+            if k == self.scenario.run.steps:
+                self._last_step_s = time.time()
+            if self.lost:
+                tick["lost"] = sorted(self.lost)
+            self._put("tick", messages.TICK.name, k, k * dt, tick)
             self._wait_states(k)
             self.ticks = k + 1
 
     def drive_realtime(self, info: dict[str, Any]) -> None:
         run = self.scenario.run
         epoch_s = info["epoch_ns"] / 1e9
+        self._last_step_s = epoch_s + (run.steps - 1) * run.dt / run.speed
         if self.utility is not None:
             self._drive_utility_realtime(epoch_s)
             return
         for seq, entry in enumerate(sorted(self.scenario.timeline, key=lambda e: e.t), start=1):
             if entry.t > run.duration:
                 break
-            time.sleep(max(0.0, epoch_s + entry.t / run.speed - time.time()))
+            self._sleep_until(epoch_s + entry.t / run.speed)
             refs = refs_at(self.scenario, entry.t)
             self._put("ref", messages.REF.name, seq, entry.t, {"refs": refs})
             self._put("event", messages.EVENT.name, seq, entry.t, {"name": entry.name, "refs": refs})
-        time.sleep(max(0.0, epoch_s + run.duration / run.speed - time.time()))
+        self._sleep_until(epoch_s + run.duration / run.speed)
 
     def _drive_utility_realtime(self, epoch_s: float) -> None:
         """Real time with a utility: new references every step, from the newest board."""
         run = self.scenario.run
         for k in range(1, run.steps + 1):
-            time.sleep(max(0.0, epoch_s + (k - 1) * run.dt / run.speed - time.time()))
+            self._sleep_until(epoch_s + (k - 1) * run.dt / run.speed)
             self._put("ref", messages.REF.name, k, (k - 1) * run.dt, {"refs": self.step_refs(k)})
-        time.sleep(max(0.0, epoch_s + run.duration / run.speed - time.time()))
+        self._sleep_until(epoch_s + run.duration / run.speed)
 
     def gather(self) -> None:
         timeout = self.scenario.timing.end_timeout_s
         deadline = time.monotonic() + timeout
         with self._cond:
-            while len(self.statuses) < len(self.agents):
+            while missing := set(self.agents) - set(self.statuses) - set(self.lost):
+                self._check_abort()
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    raise MissingAgentsError("closing reports", set(self.agents) - set(self.statuses), timeout)
-                self._cond.wait(left)
+                    raise MissingAgentsError("closing reports", missing, timeout)
+                self._cond.wait(min(left, 0.5))
+            self.running = False
 
     def finish(self, state: str, reason: str = "") -> None:
         """Publish the end (or abort) with this coordinator's own counts, which include this very message."""
@@ -235,8 +292,9 @@ class Coordinator:
         agents = []
         for a in self.agents:
             st = self.statuses.get(a, {})
+            agent_state = st.get("state", "lost" if a in self.lost else "missing")
             agents.append({
-                "id": a, "pid": st.get("pid"), "host": st.get("host"), "state": st.get("state", "missing"),
+                "id": a, "pid": st.get("pid"), "host": st.get("host"), "state": agent_state,
                 "published": st.get("published", 0), "received": st.get("received", 0),
                 "dropped": st.get("dropped", {}), "overruns": st.get("overruns", 0), "steps": st.get("steps", 0),
             })
@@ -246,6 +304,7 @@ class Coordinator:
             "scenario": self.scenario.source, "family": run.family, "seed": run.seed, "dt": run.dt,
             "steps": run.steps, "sim_time_s": run.steps * run.dt, "duration_s": round(self.wall_s, 4),
             "agents": agents,
+            "lost": [{"id": a, **v} for a, v in sorted(self.lost.items())],
             "coordinator": {"ticks": self.ticks, "published": sum(self.published.values()),
                             "dropped": self.drops.by_reason()},
         }

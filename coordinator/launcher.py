@@ -118,16 +118,33 @@ class Swarm:
             self.spawn(name, "agent", "--scenario", scen, *(arg for a in shard for arg in ("--id", a)))
 
     def supervise(self, timeout_s: float) -> None:
-        """Until the coordinator, the recorder and every agent exit 0; the first bad exit fails the run."""
+        """Until the coordinator, the recorder and every agent exit 0; the first bad exit fails the run. With
+        ``faults.on_agent_lost = "continue"`` a failed agent is left behind, and once the coordinator and the
+        recorder are done, agents that do not exit (a frozen one) are stopped by `stop`."""
         deadline = time.monotonic() + timeout_s
         waited = [c for c in self.children if c.name != "router"]
+        tolerate = self.scenario.faults.on_agent_lost == "continue"
+        core = [c for c in waited if c.name in ("coordinator", "recorder")]
+        core_done_at: float | None = None
         while True:
-            for child in waited:
+            for child in list(waited):
                 code = child.proc.poll()
                 if code is not None and code != 0:
+                    if tolerate and child not in core:
+                        print(f"{child.name} exited with code {code}; the run continues without it", file=sys.stderr)
+                        waited.remove(child)
+                        continue
                     raise ProcessFailedError(child.name, code, child.tail())
             if all(c.proc.poll() == 0 for c in waited):
                 return
+            if all(c.proc.poll() == 0 for c in core):
+                core_done_at = core_done_at or time.monotonic()
+                if time.monotonic() - core_done_at > GRACE_S:
+                    stuck = [c.name for c in waited if c.proc.poll() is None]
+                    if tolerate:
+                        print(f"stopping agents that did not exit: {', '.join(stuck)}", file=sys.stderr)
+                        return
+                    raise RunAborted(f"the run ended but these did not exit: {', '.join(stuck)}")
             if time.monotonic() > deadline:
                 raise RunAborted(f"the run did not end within {timeout_s:g} s")
             time.sleep(0.05)

@@ -54,6 +54,8 @@ def zenoh_config(bus: BusConfig, role: Role) -> zenoh.Config:
         "open/return_conditions/connect_scouted": False,
         "open/return_conditions/declares": False,
     }
+    if bus.lease_ms is not None:
+        settings["transport/link/tx/lease"] = bus.lease_ms
     if mode != "router":
         # Members must keep retrying the rendezvous while it comes up.
         settings["connect/exit_on_failure"] = False

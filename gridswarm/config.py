@@ -48,6 +48,7 @@ class BusConfig(Strict):
     listen: list[str] | None = Field(None, description="own listen endpoints; default tcp/127.0.0.1:0 in peer mode")
     connect: list[str] | None = Field(None, description="endpoints to connect to; default [rendezvous]")
     multicast: bool = False
+    lease_ms: int | None = Field(None, gt=0, description="Zenoh link lease: a frozen peer is declared gone after it")
     json5: str | None = Field(None, description="a Zenoh JSON5 config (file path or inline), applied first")
 
 
@@ -61,6 +62,17 @@ class RecordConfig(Strict):
     enabled: bool = True
     chunk_bytes: int = Field(256 * 1024, gt=0)
     flush_s: float = Field(0.5, gt=0, description="force a chunk out at least this often")
+
+
+class FaultConfig(Strict):
+    """What happens when an agent is lost (its liveliness token goes: process killed, frozen past its lease)."""
+
+    on_agent_lost: Literal["abort", "continue"] = Field(
+        "abort", description="abort the run, or continue: the others drop it from their coupling"
+    )
+    stale_after_s: float | None = Field(
+        None, gt=0, description="real time: a neighbour value older than this is dropped from coupling"
+    )
 
 
 class LaunchConfig(Strict):
@@ -135,6 +147,7 @@ class Scenario(Strict):
     record: RecordConfig = RecordConfig()
     launch: LaunchConfig = LaunchConfig()
     net: NetConfig = NetConfig()
+    faults: FaultConfig = FaultConfig()
     refs: dict[str, float] = Field(default_factory=dict, description="initial references")
     timeline: list[TimelineEntry] = Field(default_factory=list)
 

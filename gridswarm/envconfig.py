@@ -40,14 +40,20 @@ class EnvConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    scenario: str | None = Field(None, description="scenario file, or the name of a shipped scenario (e.g. demo)")
+    scenario: str | None = Field(None, description="scenario file, or the name of a shipped scenario (e.g. demo)",
+                                 json_schema_extra={"unset": "the command line's (the image sets demo)"})
     run_id: str | None = Field(None, description="run id shared by every process of the run (run.name); "
-                                                 "the launcher appends a timestamp to keep it unique")
+                                                 "the launcher appends a timestamp to keep it unique",
+                               json_schema_extra={"unset": "the scenario's run.name"})
     router: str | None = Field(None, description="Zenoh router endpoint (tcp/host:port): client mode through it "
-                                                 "(bus.mode=client, bus.rendezvous)")
-    mode: Mode | None = Field(None, description="engine | lockstep | realtime (run.mode)")
-    out: Path | None = Field(None, description="output folder for run.mcap and summary.json (--out)")
-    set: list[str] = Field(default_factory=list, description="more overrides, ';'-separated dotted.key=value")
+                                                 "(bus.mode=client, bus.rendezvous)",
+                               json_schema_extra={"unset": "the scenario's bus (peer mode on loopback)"})
+    mode: Mode | None = Field(None, description="engine, lockstep or realtime (run.mode)",
+                              json_schema_extra={"unset": "the scenario's run.mode"})
+    out: Path | None = Field(None, description="output folder for run.mcap and summary.json (--out)",
+                             json_schema_extra={"unset": "the command's (gridswarm-run)"})
+    set: list[str] = Field(default_factory=list, description="more overrides, ';'-separated dotted.key=value",
+                           json_schema_extra={"unset": "none"})
 
     _run_id = field_validator("run_id")(lambda v: v if v is None else check_run_id(v))
 
@@ -139,8 +145,8 @@ def child_environ(environ: Mapping[str, str] | None = None) -> dict[str, str]:
 
 def markdown_table() -> str:
     """The variables as a Markdown table (docs/docker.md holds this text; a test keeps them in sync)."""
-    rows = ["| variable | default | meaning |", "| --- | --- | --- |"]
+    rows = ["| variable | meaning | when unset |", "| --- | --- | --- |"]
     for name, info in EnvConfig.model_fields.items():
-        default = "unset" if info.default in (None, ...) or name == "set" else str(info.default)
-        rows.append(f"| `{env_name(name)}` | {default} | {info.description} |")
+        unset = info.json_schema_extra["unset"] if isinstance(info.json_schema_extra, dict) else ""
+        rows.append(f"| `{env_name(name)}` | {info.description} | {unset} |")
     return "\n".join(rows)

@@ -22,6 +22,7 @@ TICK = MessageType(
     {
         "k": Field("int", lo=0, doc="step index"),
         "refs": Field("map", doc="references in force for this step"),
+        "lost": Field("strs", required=False, doc="agents lost so far: drop them from coupling"),
     },
     "Lockstep barrier: agents compute step k with neighbour values of step k-1.",
 )

@@ -74,6 +74,7 @@ class NeighbourTable:
         # impaired: per (row, column) the usable messages seq → (usable at step, visible at ns, values)
         self._usable: dict[tuple[int, int], dict[int, tuple[int, int, Values]]] = {p: {} for p in self.links}
         self._chosen: dict[tuple[int, int], tuple[int, Values]] = {}
+        self._forgotten: set[int] = set()
         self._cond = threading.Condition()
         self._u = {f: np.zeros((1, n_all)) for f in self.fields}
         self._heard = np.zeros(n_all, dtype=bool)
@@ -176,6 +177,17 @@ class NeighbourTable:
                     u[f][r, j] = v
         return u, mask
 
+    def forget(self, agents: Sequence[str]) -> None:
+        """Lost agents: no longer waited for, no longer coupled."""
+        with self._cond:
+            gone = {self.column[a] for a in agents if a in self.column} & set(self.neighbours)
+            if gone:
+                self._forgotten |= gone
+                self.neighbours = [j for j in self.neighbours if j not in gone]
+                for j in gone:
+                    self._latest.pop(j, None)
+                self._usable = {p: u for p, u in self._usable.items() if p[1] not in gone}
+
     def inputs_at(self, seq: int, timeout_s: float) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """Lockstep: every in-neighbour's value of exactly ``seq`` (waiting up to ``timeout_s`` for it to
         arrive); impaired, per link the newest value usable by step ``seq``, else the one used before."""
@@ -194,13 +206,14 @@ class NeighbourTable:
             oldest = seq - self.impair.history_steps()
             return self._fill_rows(lambda s, e: oldest <= s <= seq and e[0] <= seq)
 
-    def latest(self) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        """Real time: the newest value heard (impaired: visible by now) from each in-neighbour; unheard ones are
-        masked out."""
+    def latest(self, stale_after_s: float | None = None) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """Real time: the newest value heard (impaired: visible by now) from each in-neighbour; unheard ones —
+        and, with ``stale_after_s``, ones older than that — are masked out."""
         with self._cond:
-            if self.impair is None:
-                return self._fill({j: v for j, (_, v) in self._latest.items()})
             now = time.time_ns()
+            if self.impair is None:
+                oldest = now - int(stale_after_s * 1e9) if stale_after_s else 0
+                return self._fill({j: v for j, (_, v) in self._latest.items() if self._heard_ns[j] >= oldest})
             return self._fill_rows(lambda s, e: e[1] <= now)
 
     def ages_s(self) -> dict[str, tuple[int, float]]:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
 import zenoh
 
@@ -30,10 +30,15 @@ def expected_participants(scenario: Scenario, with_recorder: bool | None = None)
 class Presence:
     """Tracks liveliness tokens under one prefix (alive or ready) for a set of expected participants."""
 
-    def __init__(self, session: zenoh.Session, run: str, expected: Iterable[str], which: str = "alive") -> None:
+    def __init__(
+        self, session: zenoh.Session, run: str, expected: Iterable[str], which: str = "alive",
+        on_leave: Callable[[str, int], None] | None = None,
+    ) -> None:
+        """``on_leave(who, wall ns)`` runs (on a Zenoh thread) when an expected participant's token goes."""
         self.expected = set(expected)
         self.present: set[str] = set()
         self.left: set[str] = set()
+        self.on_leave = on_leave
         self._cond = threading.Condition()
         keys = alive_keys(run) if which == "alive" else ready_keys(run)
         self._sub = session.liveliness().declare_subscriber(keys, self._on_token, history=True)
@@ -47,6 +52,8 @@ class Presence:
                 self.present.discard(who)
                 self.left.add(who)
             self._cond.notify_all()
+        if sample.kind == zenoh.SampleKind.DELETE and who in self.expected and self.on_leave is not None:
+            self.on_leave(who, time.time_ns())
 
     def wait_all(self, timeout_s: float, what: str) -> None:
         deadline = time.monotonic() + timeout_s
@@ -70,11 +77,14 @@ class Membership:
     """Holds the alive and ready tokens of the participants of one process (one, or a shard's several);
     `join` runs the handshake of the module docstring."""
 
-    def __init__(self, session: zenoh.Session, run: str, me: str | Iterable[str], expected: Iterable[str]) -> None:
+    def __init__(
+        self, session: zenoh.Session, run: str, me: str | Iterable[str], expected: Iterable[str],
+        on_leave: Callable[[str, int], None] | None = None,
+    ) -> None:
         self.session = session
         self.run = run
         self.mine = [me] if isinstance(me, str) else list(me)
-        self.alive = Presence(session, run, expected, "alive")
+        self.alive = Presence(session, run, expected, "alive", on_leave)
         self._tokens: list[zenoh.LivelinessToken] = []
 
     def join(self, timeout_s: float) -> None:

@@ -118,7 +118,11 @@ class Agent:
     def _on_tick(self, sample: zenoh.Sample) -> None:
         body = self._coord(sample, messages.TICK.name)
         if body is not None and isinstance(self.clock, LockstepClock):
-            self.clock.push(Tick(body["k"], body["refs"]))
+            lost = tuple(body.get("lost", ()))
+            if lost:
+                for table in self.tables.values():
+                    table.forget(lost)
+            self.clock.push(Tick(body["k"], body["refs"], lost))
 
     def _on_run(self, sample: zenoh.Sample) -> None:
         body = self._coord(sample, messages.RUN.name)
@@ -164,7 +168,8 @@ class Agent:
         lockstep = isinstance(self.clock, LockstepClock)
         for ch, table in self.tables.items():
             u[ch], mask[ch] = (
-                table.inputs_at(k - 1, self.scenario.timing.step_timeout_s) if lockstep else table.latest()
+                table.inputs_at(k - 1, self.scenario.timing.step_timeout_s) if lockstep
+                else table.latest(self.scenario.faults.stale_after_s)
             )
         return u, mask
 

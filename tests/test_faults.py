@@ -1,0 +1,85 @@
+"""Agents lost mid-run: detected by the coordinator through liveliness, and handled by the scenario's policy."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+from conftest import processes_mentioning, summary
+from test_launcher import _stepping, _wait_for_agents
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def _run(out: Path, scenario: Path, *sets: str) -> subprocess.Popen[str]:
+    args = [sys.executable, "-m", "gridswarm.cli", "run", str(scenario), "--out", str(out)]
+    for s in sets:
+        args += ["--set", s]
+    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _victim(agents: list[psutil.Process], agent: str) -> psutil.Process:
+    return next(p for p in agents if agent in p.cmdline())
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_sigkill_with_continue_finishes_without_the_lost_agent(tmp_path: Path, kuramoto: Path, mode: str) -> None:
+    out = tmp_path / "run"
+    duration = 20 if mode == "lockstep" else 8  # lockstep runs faster than real time: give the kill time to land
+    proc = _run(out, kuramoto, f"run.mode={mode}", f"run.duration={duration}", "kuramoto.n=4",
+                "faults.on_agent_lost=continue", "faults.stale_after_s=0.2")
+    victim = _victim(_wait_for_agents(out, 4), "kuramoto/3")
+    _stepping(out)
+    time.sleep(0.5)
+    killed_ns = time.time_ns()
+    victim.send_signal(signal.SIGKILL)
+    _, err = proc.communicate(timeout=90)
+    assert proc.returncode == 0, err
+    s = summary(out)
+    (lost,) = s["lost"]
+    assert lost["id"] == "kuramoto/3"
+    latency_ms = (lost["detected_ns"] - killed_ns) / 1e6
+    assert 0 <= latency_ms < 50, latency_ms  # a killed process's token is withdrawn at once
+    states = {a["id"]: (a["state"], a["steps"]) for a in s["agents"]}
+    assert states["kuramoto/3"] == ("lost", 0)
+    steps = duration * 100
+    assert all(states[a] == ("done", steps) for a in ("kuramoto/1", "kuramoto/2", "kuramoto/4"))
+    assert processes_mentioning(str(out)) == []
+
+
+def test_a_frozen_agent_is_detected_within_its_lease(tmp_path: Path, kuramoto: Path) -> None:
+    """SIGSTOP: no token is withdrawn, so only the 1 s Zenoh lease can tell — detected within 1.5 s."""
+    out = tmp_path / "run"
+    proc = _run(out, kuramoto, "run.mode=realtime", "run.duration=6", "kuramoto.n=3", "bus.lease_ms=1000",
+                "faults.on_agent_lost=continue", "faults.stale_after_s=0.2")
+    victim = _victim(_wait_for_agents(out, 3), "kuramoto/2")
+    _stepping(out)
+    time.sleep(1.0)
+    stopped_ns = time.time_ns()
+    victim.send_signal(signal.SIGSTOP)
+    try:
+        _, err = proc.communicate(timeout=90)
+    finally:
+        if victim.is_running():
+            victim.send_signal(signal.SIGCONT)
+    assert proc.returncode == 0, err
+    (lost,) = summary(out)["lost"]
+    assert lost["id"] == "kuramoto/2"
+    assert 0 < (lost["detected_ns"] - stopped_ns) / 1e9 < 1.5
+    assert processes_mentioning(str(out)) == []
+
+
+def test_abort_policy_names_the_lost_agent(tmp_path: Path, kuramoto: Path) -> None:
+    out = tmp_path / "run"
+    proc = _run(out, kuramoto, "run.mode=realtime", "run.duration=30", "kuramoto.n=3")
+    victim = _victim(_wait_for_agents(out, 3), "kuramoto/1")
+    _stepping(out)
+    victim.send_signal(signal.SIGKILL)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1 and "kuramoto/1 exited with code -9" in err
+    assert processes_mentioning(str(out)) == []
