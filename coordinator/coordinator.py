@@ -25,6 +25,7 @@ from gridswarm.errors import MissingAgentsError, RunAborted, StepTimeoutError
 from gridswarm.family import family
 from gridswarm.names import COORDINATOR, coord_key, family_keys, split_key
 from gridswarm.participants import Membership, Presence, expected_participants
+from gridswarm.security import credentials_of, mac_of
 from gridswarm.shards import BATCH_SUFFIX, batch_type, shard_index, unbatch
 from gridswarm.timeline import refs_at, step_refs
 from gridswarm.wire import Drop, DropCounter, Rejected, decode, encode
@@ -41,6 +42,7 @@ class Coordinator:
         self.family = family(scenario.run.family)
         self.pop = self.family.population(scenario)
         self.utility = self.family.utility(scenario, self.pop)
+        self.credentials = credentials_of(scenario)
         self.agents = list(self.pop.ids)
         n = len(self.agents)
         self.board = {ch: {f: np.zeros(n) for f in mt.fields if mt.fields[f].kind == "float"}
@@ -88,7 +90,10 @@ class Coordinator:
         try:
             if source not in self._column:
                 raise Rejected(Drop.UNKNOWN_SOURCE, source)
-            env = decode(sample.payload.to_bytes())
+            payload = sample.payload.to_bytes()
+            if self.credentials is not None and not self.credentials.verify(source, payload, mac_of(sample)):
+                raise Rejected(Drop.BAD_MAC, "missing or wrong MAC")
+            env = decode(payload)
             if env.src != source:
                 raise Rejected(Drop.SRC_MISMATCH, env.src)
         except Rejected as exc:
@@ -176,8 +181,12 @@ class Coordinator:
 
     # -- publishing ---------------------------------------------------------------------------------------
     def _put(self, channel: str, type_: str, seq: int, t_sim: float, body: dict[str, Any]) -> None:
-        self.pubs[channel].put(encode(type_, COORDINATOR, seq, t_sim, body))
+        self._send(self.pubs[channel], encode(type_, COORDINATOR, seq, t_sim, body))
         self.published[str(self.pubs[channel].key_expr)] += 1
+
+    def _send(self, pub: zenoh.Publisher, payload: bytes) -> None:
+        mac = self.credentials.sign(COORDINATOR, payload) if self.credentials is not None else None
+        pub.put(payload, attachment=mac)
 
     # -- the run ------------------------------------------------------------------------------------------
     def start(self) -> dict[str, Any]:
@@ -286,7 +295,7 @@ class Coordinator:
         if reason:
             body["reason"] = reason[:500]
         t_end = self.scenario.run.steps * self.scenario.run.dt
-        self.pubs["status"].put(encode(messages.STATUS.name, COORDINATOR, 0, t_end, body))
+        self._send(self.pubs["status"], encode(messages.STATUS.name, COORDINATOR, 0, t_end, body))
 
     def summary(self, state: str, reason: str = "") -> dict[str, Any]:
         agents = []

@@ -196,6 +196,18 @@ def _wait_all(children: list[Child], timeout_s: float) -> None:
             c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
 
 
+def with_new_credentials(scenario: Scenario, path: Path) -> Scenario:
+    """Generate this run's keys (one per agent and for the coordinator) and point the scenario at them."""
+    from gridswarm.config import scenario_from_dict
+    from gridswarm.participants import expected_participants
+    from gridswarm.security import Credentials
+
+    Credentials.generate(expected_participants(scenario)).save(path)
+    data = scenario_to_dict(scenario)
+    data["security"]["credentials"] = str(path.resolve())
+    return scenario_from_dict(data, source=scenario.source, text=tomli_w.dumps(_without_none(data)))
+
+
 def merge_recorder_report(out: Path) -> dict[str, Any]:
     summary_path = out / "summary.json"
     if not summary_path.exists():
@@ -211,6 +223,8 @@ def merge_recorder_report(out: Path) -> dict[str, Any]:
 def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0) -> dict[str, Any]:
     """Run a resolved scenario in its mode; returns the summary (also in ``out/summary.json``)."""
     out.mkdir(parents=True, exist_ok=True)
+    if scenario.security.hmac and scenario.security.credentials is None:
+        scenario = with_new_credentials(scenario, out / "credentials.json")
     if scenario.mode == "engine":
         from gridswarm.coordinator.engine import run_engine
 

@@ -64,6 +64,11 @@ class RecordConfig(Strict):
     flush_s: float = Field(0.5, gt=0, description="force a chunk out at least this often")
 
 
+class SecurityConfig(Strict):
+    hmac: bool = Field(False, description="sign every message with its sender's key; reject what fails")
+    credentials: str | None = Field(None, description="credentials file; the launcher writes one per run")
+
+
 class FaultConfig(Strict):
     """What happens when an agent is lost (its liveliness token goes: process killed, frozen past its lease)."""
 
@@ -148,6 +153,7 @@ class Scenario(Strict):
     launch: LaunchConfig = LaunchConfig()
     net: NetConfig = NetConfig()
     faults: FaultConfig = FaultConfig()
+    security: SecurityConfig = SecurityConfig()
     refs: dict[str, float] = Field(default_factory=dict, description="initial references")
     timeline: list[TimelineEntry] = Field(default_factory=list)
 

@@ -19,6 +19,7 @@ from gridswarm.errors import StepTimeoutError
 from gridswarm.impair import Impairment
 from gridswarm.links import LinkStats, report
 from gridswarm.names import split_key
+from gridswarm.security import REPLAY_WINDOW, Credentials
 from gridswarm.shards import BATCH_SUFFIX, unbatch
 from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, DropCounter, Rejected, decode
 
@@ -41,6 +42,7 @@ class NeighbourTable:
         batches: Mapping[str, Sequence[str]] | None = None,
         impair: Impairment | None = None,
         rows: Sequence[int] | None = None,
+        credentials: Credentials | None = None,
     ) -> None:
         """``listens``: (n, N) bool rows of this process's agents (or, for one agent, its neighbour indices);
         ``rows``: those agents' indices in the population (needed with ``impair``); ``batches``: first agent of
@@ -65,6 +67,7 @@ class NeighbourTable:
         self.max_bytes = max_bytes
         self.drops = drops if drops is not None else DropCounter()
         self.batches = dict(batches or {})
+        self.credentials = credentials
         self.received = 0
         self._listeners = {j: [int(r) for r in np.flatnonzero(self.listens[:, j])] for j in self.neighbours}
         self.links = {(r, j): LinkStats() for j, rs in self._listeners.items() for r in rs}
@@ -80,7 +83,7 @@ class NeighbourTable:
         self._heard = np.zeros(n_all, dtype=bool)
 
     # -- the callback side -------------------------------------------------------------------------------
-    def on_sample(self, key_expr: str, payload: bytes) -> None:
+    def on_sample(self, key_expr: str, payload: bytes, mac: bytes | None = None) -> None:
         recv_ns = time.time_ns()
         parts = split_key(key_expr)
         source = parts[1] if parts else key_expr
@@ -89,7 +92,11 @@ class NeighbourTable:
                 self.drops.count(source, Drop.UNKNOWN_SOURCE, key_expr)
                 return
             try:
+                if self.credentials is not None and not self.credentials.verify(source, payload, mac):
+                    raise Rejected(Drop.BAD_MAC, "missing or wrong MAC")
                 env = decode(payload, self.max_bytes)
+                if self.credentials is not None and env.seq + REPLAY_WINDOW < self._newest(source):
+                    raise Rejected(Drop.REPLAY, f"seq {env.seq}")
                 if env.src != source:
                     raise Rejected(Drop.SRC_MISMATCH, f"src {env.src!r} on {source}'s key")
                 if env.type == self.expected_type:
@@ -105,6 +112,9 @@ class NeighbourTable:
                 if agent in self.neighbour_ids:  # others are legitimate, just not listened to
                     self._store(self.column[agent], env.seq, env.t_sim, env.t_pub, values, recv_ns)
             self._cond.notify_all()
+
+    def _newest(self, agent: str) -> int:
+        return self._latest.get(self.column[agent], (-1,))[0]
 
     def _store(self, j: int, seq: int, t_sim: float, t_pub: int, values: Values, recv_ns: int) -> None:
         past = self._by_seq[j]

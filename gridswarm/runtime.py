@@ -31,6 +31,7 @@ from gridswarm.family import bodies, family, impairment
 from gridswarm.names import COORDINATOR, coord_key, family_keys, key
 from gridswarm.neighbours import NeighbourTable
 from gridswarm.participants import Membership, expected_participants
+from gridswarm.security import credentials_of, mac_of
 from gridswarm.shards import batch_body, batch_type, shard_index
 from gridswarm.timeline import refs_at
 from gridswarm.wire import Drop, DropCounter, Rejected, decode, encode
@@ -60,9 +61,11 @@ class Agent:
         batches = shard_index(self.pop.ids, launch.agents_per_process) if launch.batch else {}
         self.batch = launch.batch and len(self.ids) > 1
         impair = impairment(scenario, self.family, self.pop)
+        self.credentials = credentials_of(scenario)
         self.tables = {
             ch: NeighbourTable(self.pop.ids, self.pop.listens[ch][np.asarray(self.rows)], fields, mt.name, ch,
-                               drops=self.drops, batches=batches, impair=impair, rows=self.rows)
+                               drops=self.drops, batches=batches, impair=impair, rows=self.rows,
+                               credentials=self.credentials)
             for ch, mt in self.family.channels.items()
             if (fields := self.family.coupled.get(ch))
         }
@@ -82,7 +85,7 @@ class Agent:
         for ch, table in self.tables.items():
             self._declared.append(s.declare_subscriber(
                 family_keys(run, self.family.name, ch),
-                lambda smp, t=table: t.on_sample(str(smp.key_expr), smp.payload.to_bytes()),
+                lambda smp, t=table: t.on_sample(str(smp.key_expr), smp.payload.to_bytes(), mac_of(smp)),
             ))
         self._declared += [
             s.declare_subscriber(coord_key(run, "tick"), self._on_tick),
@@ -105,7 +108,10 @@ class Agent:
     # -- coordinator callbacks (bad input counted, never raised) -----------------------------------------
     def _coord(self, sample: zenoh.Sample, expected: str) -> dict[str, Any] | None:
         try:
-            env = decode(sample.payload.to_bytes())
+            payload = sample.payload.to_bytes()
+            if self.credentials is not None and not self.credentials.verify(COORDINATOR, payload, mac_of(sample)):
+                raise Rejected(Drop.BAD_MAC, "coordinator message")
+            env = decode(payload)
             if env.type != expected:
                 raise Rejected(Drop.UNKNOWN_TYPE, env.type)
             if env.src != COORDINATOR:
@@ -147,9 +153,13 @@ class Agent:
     # -- the loop ----------------------------------------------------------------------------------------
     def _put(self, agent: str, channel: str, type_: str, seq: int, t_sim: float, body: dict[str, Any]) -> None:
         pub = self.pubs[(agent, channel)]
-        pub.put(encode(type_, agent, seq, t_sim, body))
+        payload = encode(type_, agent, seq, t_sim, body)
+        pub.put(payload, attachment=self._mac(agent, payload))
         self.published[str(pub.key_expr)] += 1
         self.carried[agent] += 1
+
+    def _mac(self, agent: str, payload: bytes) -> bytes | None:
+        return self.credentials.sign(agent, payload) if self.credentials is not None else None
 
     def join(self) -> None:
         self.membership.join(self.scenario.timing.join_timeout_s)
@@ -220,7 +230,8 @@ class Agent:
                 "overruns": self.clock.overruns if self.clock else 0, "steps": self.steps_done,
                 "published_by_key": mine,
             }
-            self.pubs[(a, "status")].put(encode(messages.AGENT_STATUS.name, a, 0, t_end, body))
+            payload = encode(messages.AGENT_STATUS.name, a, 0, t_end, body)
+            self.pubs[(a, "status")].put(payload, attachment=self._mac(a, payload))
             out.append(body)
         return out
 

@@ -36,6 +36,8 @@ class Drop(StrEnum):
     UNKNOWN_SOURCE = "unknown_source"
     SRC_MISMATCH = "src_mismatch"
     DUPLICATE = "duplicate"
+    BAD_MAC = "bad_mac"
+    REPLAY = "replay"
 
 
 class Rejected(Exception):
