@@ -25,7 +25,8 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     outs = {}
     for mode in ("engine", "lockstep", "realtime"):
         outs[mode] = base / mode
-        gridswarm("run", scenario, "--mode", mode, "--out", str(outs[mode]))
+        # real time at half speed: 20 ms of wall time per step keeps 8 agents on 2 cores from overrunning
+        gridswarm("run", scenario, "--mode", mode, "--set", "run.speed=0.5", "--out", str(outs[mode]))
     return outs
 
 
