@@ -22,6 +22,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+import psutil
 import zenoh
 
 HERE = Path(__file__).resolve().parent
@@ -58,6 +59,12 @@ def machine() -> dict[str, Any]:
         "eclipse-zenoh": importlib.metadata.version("eclipse-zenoh"),
         "platform": platform.platform(),
     }
+
+
+def busy() -> float:
+    """System-wide CPU use in % over the next second. Taken before a measurement it is other people's load,
+    which on a shared machine skews every figure, so the reports carry it (load averages lag by minutes)."""
+    return psutil.cpu_percent(interval=1.0)
 
 
 def spawn(script: str, args: Sequence[str], stdin: bool = False) -> subprocess.Popen[str]:

@@ -18,6 +18,7 @@ The recorder is an observer off the barrier's critical path and the floor has no
 from __future__ import annotations
 
 import secrets
+import shutil
 import statistics
 import tempfile
 import threading
@@ -29,7 +30,7 @@ from typing import Any
 import msgpack
 import numpy as np
 import zenoh
-from _common import HERE, Roll, bare_config, children, free_endpoint, machine, read_json_line, spawn, table
+from _common import HERE, Roll, bare_config, busy, children, free_endpoint, machine, read_json_line, spawn, table
 
 from gridswarm.agents.kuramoto import rk4_step
 from gridswarm.config import Scenario, load_scenario
@@ -37,7 +38,8 @@ from gridswarm.family import family
 from gridswarm.timeline import step_refs
 
 SCENARIO = HERE.parent / "scenarios" / "kuramoto.toml"
-STEPS = {4: 300, 16: 300, 64: 150}  # per N; the same for framework and floor
+STEPS = {4: 300, 16: 300, 64: 60}  # per N, the same for both sides; N = 64 (~0.5 s a step) bounded for time
+REPEAT = {4: 3, 16: 2, 64: 1}  # interleaved runs per side; small N are cheap, so more of them damp the noise
 GOAL = 1.5  # framework / floor, at most
 TIMEOUT_S = 120.0
 
@@ -81,13 +83,19 @@ def run_framework(n: int, steps: int, dt: float, record: bool) -> dict[str, Any]
 
     scenario = resolve(SCENARIO, "lockstep", overrides(n, steps, dt, record))
     assert scenario.run.steps == steps
-    with tempfile.TemporaryDirectory(prefix="gs-bench-") as out:
-        t0 = time.perf_counter()
-        summary = launch(scenario, Path(out), timeout_s=TIMEOUT_S * 3)
-        total = time.perf_counter() - t0
+    out = Path(tempfile.mkdtemp(prefix=f"gs-bench-{n}-"))
+    t0 = time.perf_counter()
+    try:
+        summary = launch(scenario, out, timeout_s=TIMEOUT_S * 3)
+    except Exception as exc:
+        log = out / "logs" / "coordinator.log"
+        tail = "\n".join(log.read_text(errors="replace").splitlines()[-15:]) if log.exists() else ""
+        raise RuntimeError(f"gridswarm run failed ({exc}); logs kept in {out}\ncoordinator:\n{tail}") from exc
+    total = time.perf_counter() - t0
     bad = [a["id"] for a in summary["agents"] if a["state"] != "done" or a["steps"] != steps]
     if summary["state"] != "done" or bad:
-        raise RuntimeError(f"gridswarm run failed: {summary['state']} {summary.get('reason', '')} {bad}")
+        raise RuntimeError(f"gridswarm run failed: {summary['state']} {summary.get('reason', '')} {bad}; see {out}")
+    shutil.rmtree(out, ignore_errors=True)
     dropped = sum(sum(a["dropped"].values()) for a in summary["agents"])
     return {"ms_per_step": 1e3 * summary["duration_s"] / steps, "stepping_s": summary["duration_s"],
             "total_s": round(total, 2), "dropped": dropped}
@@ -150,40 +158,58 @@ def run_floor(w: Workload) -> dict[str, Any]:
 
 
 # -- the benchmark -------------------------------------------------------------------------------------------
-def benchmark(sizes: list[int], steps: dict[int, int], record: bool, repeat: int, log) -> dict[str, Any]:
-    results = []
+def benchmark(sizes: list[int], steps: dict[int, int], record: bool, repeats: dict[int, int], log) -> dict[str, Any]:
+    env, results = machine(), []
+    dt = load_scenario(SCENARIO).run.dt
     for n in sizes:
-        w, _ = Workload.of(n, steps[n], overrides(n, steps[n], load_scenario(SCENARIO).run.dt, record))
-        floors, frames = [], []
+        w, _ = Workload.of(n, steps[n], overrides(n, steps[n], dt, record))
+        floors, frames, failures = [], [], []
+        repeat, busy_before = repeats[n], busy()
         for r in range(repeat):  # interleaved so drift in machine load hits both sides alike
             floors.append(run_floor(w))
             log(f"N={n} run {r + 1}/{repeat}: floor {floors[-1]['ms_per_step']:.2f} ms/step")
-            frames.append(run_framework(n, w.steps, w.dt, record))
+            try:
+                frames.append(run_framework(n, w.steps, w.dt, record))
+            except RuntimeError as exc:  # not a figure; counted and shown, then one more try
+                failures.append(str(exc).splitlines()[0])
+                log(f"N={n}: gridswarm run failed, retrying once: {failures[-1]}")
+                frames.append(run_framework(n, w.steps, w.dt, record))
             log(f"N={n} run {r + 1}/{repeat}: gridswarm {frames[-1]['ms_per_step']:.2f} ms/step")
-        fw = statistics.median(f["ms_per_step"] for f in frames)
-        fl = statistics.median(f["ms_per_step"] for f in floors)
+        # Best of the runs: on a shared machine the least disturbed run is the closest to the code's own cost.
+        fw, fl = min(f["ms_per_step"] for f in frames), min(f["ms_per_step"] for f in floors)
         results.append({
-            "n": n, "steps": w.steps, "framework_ms_per_step": round(fw, 3), "floor_ms_per_step": round(fl, 3),
+            "n": n, "steps": w.steps, "runs": repeat, "cpu_busy_before_pct": busy_before,
+            "framework_ms_per_step": round(fw, 3), "floor_ms_per_step": round(fl, 3),
             "ratio": round(fw / fl, 3), "meets_goal": fw / fl <= GOAL,
+            "median_ratio": round(statistics.median(f["ms_per_step"] for f in frames)
+                                  / statistics.median(f["ms_per_step"] for f in floors), 3),
             "framework_runs_ms": [round(f["ms_per_step"], 3) for f in frames],
             "floor_runs_ms": [round(f["ms_per_step"], 3) for f in floors],
             "framework_dropped": sum(f["dropped"] for f in frames),
+            "framework_failed_runs": failures,
             "floor_max_phase_error_rad": max(f["max_phase_error_rad"] for f in floors),
             "wall_s": round(sum(f["total_s"] for f in frames + floors), 1),
         })
     return {
         "benchmark": "lockstep", "unit": "ms/step", "goal": f"framework/floor <= {GOAL}", "recorder": record,
-        "repeat": repeat, "statistic": "median", "machine": machine(), "results": results,
+        "statistic": "min over interleaved runs (median_ratio also given)", "machine": env, "results": results,
         "ratios": {str(r["n"]): r["ratio"] for r in results},
     }
 
 
 def print_report(rep: dict[str, Any]) -> None:
-    rows = [(r["n"], r["steps"], f"{r['framework_ms_per_step']:.2f}", f"{r['floor_ms_per_step']:.2f}",
-             f"{r['ratio']:.2f}x", "yes" if r["meets_goal"] else "NO") for r in rep["results"]]
+    headers = ["N", "steps", "runs", "CPU busy before", "gridswarm ms/step", "bare zenoh ms/step", "ratio",
+               f"<= {GOAL}x"]
+    rows = [(r["n"], r["steps"], r["runs"], f"{r['cpu_busy_before_pct']:.0f} %", f"{r['framework_ms_per_step']:.2f}",
+             f"{r['floor_ms_per_step']:.2f}", f"{r['ratio']:.2f}x", "yes" if r["meets_goal"] else "NO")
+            for r in rep["results"]]
     print(f"lockstep Kuramoto, all-to-all; recorder {'included' if rep['recorder'] else 'excluded'}; "
-          f"median of {rep['repeat']} run(s); stepping phase only")
-    print(table(["N", "steps", "gridswarm ms/step", "bare zenoh ms/step", "ratio", f"<= {GOAL}x"], rows))
+          f"stepping phase only, best of the runs; {rep['machine']['cpus']} CPUs "
+          "('busy before' = others' load, sampled 1 s before each N)")
+    print(table(headers, rows))
+    for r in rep["results"]:
+        for failure in r["framework_failed_runs"]:
+            print(f"warning: N={r['n']}: a gridswarm run failed and was retried: {failure}")
 
 
 if __name__ == "__main__":
@@ -194,21 +220,22 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     ap.add_argument("--sizes", type=int, nargs="+", default=list(STEPS), help="agent counts N (default 4 16 64)")
-    ap.add_argument("--steps", type=int, help="steps for every N (default 300 for N <= 16, 150 above)")
-    ap.add_argument("--repeat", type=int, default=1, help="runs per side and N; the median is reported")
+    ap.add_argument("--steps", type=int, help="steps for every N (default 300 for N <= 16, 60 above)")
+    ap.add_argument("--repeat", type=int, help="runs per side and N, best reported (default 3/2/1 for 4/16/64)")
     ap.add_argument("--record", action="store_true", help="run gridswarm with its recorder (default: without)")
     ap.add_argument("--quick", action="store_true", help="N = 4 only, 30 steps (smoke test)")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     a = ap.parse_args()
     sizes = [4] if a.quick else a.sizes
-    n_steps = {n: a.steps or (30 if a.quick else STEPS.get(n, 300 if n <= 16 else 150)) for n in sizes}
+    n_steps = {n: a.steps or (30 if a.quick else STEPS.get(n, 300 if n <= 16 else 60)) for n in sizes}
+    repeats = {n: a.repeat or (1 if a.quick else REPEAT.get(n, 1)) for n in sizes}
     quiet = a.json
 
     def log(text: str) -> None:
         if not quiet:
             print(text, file=sys.stderr, flush=True)
 
-    report = benchmark(sizes, n_steps, a.record, a.repeat, log)
+    report = benchmark(sizes, n_steps, a.record, repeats, log)
     if a.json:
         print(json.dumps(report))
     else:

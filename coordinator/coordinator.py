@@ -70,7 +70,9 @@ class Coordinator:
         self._declared += [s.declare_subscriber(family_keys(run, self.family.name, ch), self._on_state)
                            for ch in self.family.channels]
         self._declared.append(s.declare_subscriber(f"gs/{run}/*/*/status", self._on_status))
-        self.pubs = {ch: s.declare_publisher(coord_key(run, ch)) for ch in ("run", "tick", "ref", "event", "status")}
+        block = zenoh.CongestionControl.BLOCK  # a lost tick or announcement would stall the run
+        self.pubs = {ch: s.declare_publisher(coord_key(run, ch), congestion_control=block)
+                     for ch in ("run", "tick", "ref", "event", "status")}
         self._declared += list(self.pubs.values())
         self.membership = Membership(s, run, COORDINATOR, expected_participants(self.scenario), self._on_leave)
         self.ready = Presence(s, run, expected_participants(self.scenario), "ready")
@@ -322,9 +324,14 @@ class Coordinator:
 def run_coordinator(scenario: Scenario, out: Path | None) -> dict[str, Any]:
     """Program of the coordinator process; writes ``out/summary.json`` however the run ends."""
     from gridswarm.bus import open_session
+    from gridswarm.claims import ClaimServer
 
     role = "rendezvous" if scenario.bus.mode == "peer" else "member"
-    with open_session(scenario.bus, role) as session, Coordinator(session, scenario) as coord:
+    with (
+        open_session(scenario.bus, role) as session,
+        ClaimServer.for_scenario(session, scenario),  # replicas started as <family>/auto get their ids here
+        Coordinator(session, scenario) as coord,
+    ):
         state, reason = "done", ""
         try:
             info = coord.start()

@@ -26,6 +26,7 @@ import tomli_w
 
 from gridswarm.bus import free_tcp_endpoint
 from gridswarm.config import BusConfig, Mode, Scenario, apply_override, load_scenario, scenario_to_dict
+from gridswarm.envconfig import EnvConfig, child_environ
 from gridswarm.errors import GridswarmError, ProcessFailedError, RunAborted
 from gridswarm.family import family
 
@@ -92,7 +93,8 @@ class Swarm:
     def spawn(self, name: str, *args: str) -> Child:
         log_path = self.out / "logs" / f"{name.replace('/', '-')}.log"
         log = log_path.open("wb")
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        # GRIDSWARM_* are already in the resolved scenario file; applied again they would undo its unique run id.
+        env = {**child_environ(), "PYTHONUNBUFFERED": "1"}
         # A new session: the launcher alone decides when and how its children are signalled.
         proc = subprocess.Popen(
             _command(*args), stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
@@ -104,7 +106,7 @@ class Swarm:
 
     def start(self) -> None:
         sc, scen = self.scenario, str(self.scenario_file)
-        if sc.bus.mode == "client":
+        if sc.bus.mode == "client" and EnvConfig.from_environ().router is None:  # else GRIDSWARM_ROUTER runs one
             router = self.spawn("router", "router", "--scenario", scen)
             _wait_listening(router, sc.bus.rendezvous, sc.timing.join_timeout_s)  # clients fail to open without it
         self.spawn("coordinator", "coordinator", "--scenario", scen, "--out", str(self.out))

@@ -83,8 +83,7 @@ class ClaimServer:
         self.pool: dict[str, list[str]] = {}
         for agent in ids:
             self.pool.setdefault(family_of(agent), []).append(agent)
-        self.leases: dict[str, str] = {}  # agent id → claimant zid
-        self.granted = 0  # grants made, repeats included
+        self._leases: dict[str, str] = {}  # agent id → claimant
         self._live: set[str] = set()
         self._lock = threading.Lock()
 
@@ -110,8 +109,13 @@ class ClaimServer:
                 self._live.add(claimant)
                 return
             self._live.discard(claimant)
-            for agent in [a for a, c in self.leases.items() if c == claimant]:
-                del self.leases[agent]
+            for agent in [a for a, c in self._leases.items() if c == claimant]:
+                del self._leases[agent]
+
+    def leases(self) -> dict[str, str]:
+        """Agent id → claimant, now."""
+        with self._lock:
+            return dict(self._leases)
 
     def grant(self, claimant: str, family_name: str) -> str:
         """The id leased to ``claimant``: the one it holds, else the lowest free one; raises `ClaimRefused`."""
@@ -120,17 +124,16 @@ class ClaimServer:
                 raise ClaimRefused("unknown_family", f"{family_name!r}; this run has {', '.join(self.pool)}")
             if claimant not in self._live:
                 raise ClaimRefused("unknown_claimant", f"no lease token from {claimant} yet")
-            held = [a for a, c in self.leases.items() if c == claimant and family_of(a) == family_name]
+            held = [a for a, c in self._leases.items() if c == claimant and family_of(a) == family_name]
             if held:
                 agent = held[0]
             else:
-                free = [a for a in self.pool[family_name] if a not in self.leases]
+                free = [a for a in self.pool[family_name] if a not in self._leases]
                 if not free:
                     n = len(self.pool[family_name])
                     raise ClaimRefused("exhausted", f"all {n} {family_name} ids are leased; more replicas than agents")
                 agent = free[0]
-                self.leases[agent] = claimant
-            self.granted += 1
+                self._leases[agent] = claimant
             return agent
 
     def _on_query(self, query: zenoh.Query) -> None:

@@ -19,12 +19,18 @@ app = typer.Typer(
     add_completion=False,
 )
 
-ScenarioOpt = Annotated[Path, typer.Option("--scenario", "-s", help="scenario TOML file", exists=True, dir_okay=False)]
+ScenarioOpt = Annotated[
+    Path | None,
+    typer.Option("--scenario", "-s", help="scenario TOML file (default: $GRIDSWARM_SCENARIO)", dir_okay=False),
+]
 SetOpt = Annotated[
     list[str] | None,
     typer.Option("--set", help="override a scenario value: dotted.key=value (TOML syntax), repeatable"),
 ]
-OutOpt = Annotated[Path, typer.Option("--out", "-o", help="output folder for run.mcap and summary.json")]
+OutOpt = Annotated[
+    Path | None,
+    typer.Option("--out", "-o", help="output folder for run.mcap and summary.json (default: $GRIDSWARM_OUT)"),
+]
 
 
 def _fail(exc: BaseException, code: int = 1) -> None:
@@ -34,22 +40,27 @@ def _fail(exc: BaseException, code: int = 1) -> None:
 
 @app.command()
 def run(
-    scenario: Annotated[Path, typer.Argument(help="scenario TOML file", exists=True, dir_okay=False)],
+    scenario: Annotated[
+        Path | None, typer.Argument(help="scenario TOML file (default: $GRIDSWARM_SCENARIO)", dir_okay=False)
+    ] = None,
     mode: Annotated[str | None, typer.Option(help="engine | lockstep | realtime (default: the scenario's)")] = None,
-    out: OutOpt = Path("gridswarm-run"),
+    out: OutOpt = None,
     set_: SetOpt = None,
     timeout: Annotated[float, typer.Option(help="fail a run that has not ended after this many wall seconds")] = 600,
 ) -> None:
     """Run a scenario: every agent as its own OS process (or in-process with --mode engine)."""
     from gridswarm.coordinator.launcher import launch, merge_recorder_report, resolve
     from gridswarm.coordinator.report import print_summary
+    from gridswarm.envconfig import out_dir, scenario_args
 
     try:
-        resolved = resolve(scenario, mode, set_)  # type: ignore[arg-type]
+        out = out_dir(out, Path("gridswarm-run"))
+        path, overrides = scenario_args(scenario, set_)
+        resolved = resolve(path, mode, overrides)  # type: ignore[arg-type]
         summary = launch(resolved, out, timeout)
     except KeyboardInterrupt:
         with contextlib.suppress(GridswarmError):
-            merge_recorder_report(out)
+            merge_recorder_report(out or Path("gridswarm-run"))
         typer.echo("interrupted; every process stopped", err=True)
         raise typer.Exit(130) from None
     except GridswarmError as exc:
@@ -59,48 +70,55 @@ def run(
 
 @app.command()
 def demo(
-    out: OutOpt = Path("gridswarm-demo"),
+    out: OutOpt = None,
     mode: Annotated[str, typer.Option(help="engine | lockstep | realtime")] = "lockstep",
     set_: SetOpt = None,
 ) -> None:
     """The main job on its embedded default: a multi-process swarm on loopback (Zenoh peer mode, no router)."""
     from gridswarm import scenarios
+    from gridswarm.envconfig import out_dir
 
-    run(scenarios.path("demo"), mode=mode, out=out, set_=set_, timeout=300)
+    run(scenarios.path("demo"), mode=mode, out=out_dir(out, Path("gridswarm-demo")), set_=set_, timeout=300)
 
 
 @app.command()
 def agent(
-    scenario: ScenarioOpt,
-    id_: Annotated[list[str], typer.Option("--id", help="agent id, e.g. kuramoto/3; repeat for a shard host")],
+    id_: Annotated[list[str], typer.Option(
+        "--id", help="agent id, e.g. kuramoto/3, or kuramoto/auto to claim a free one from the coordinator; "
+                     "repeat for a shard host")],
+    scenario: ScenarioOpt = None,
     set_: SetOpt = None,
 ) -> None:
     """Run device agents in this process (normally started by `gridswarm run`): one, or several as a shard."""
-    from gridswarm.config import load_scenario
+    from gridswarm.claims import claimed_ids
+    from gridswarm.envconfig import load
     from gridswarm.runtime import run_agent
 
     try:
-        bodies = run_agent(load_scenario(scenario, set_), id_)
+        sc = load(scenario, set_)
+        with claimed_ids(sc, id_) as ids:  # leases held until the agents are done
+            bodies = run_agent(sc, ids)
     except GridswarmError as exc:
         _fail(exc)
     except KeyboardInterrupt:
         raise typer.Exit(130) from None
-    for agent_id, body in zip(id_, bodies, strict=True):
+    for agent_id, body in zip(ids, bodies, strict=True):
         typer.echo(json.dumps({"id": agent_id, **{k: body[k] for k in ("state", "published", "received", "overruns")}}))
 
 
 @app.command()
 def coordinator(
-    scenario: ScenarioOpt,
-    out: Annotated[Path | None, typer.Option("--out", "-o", help="folder for summary.json")] = None,
+    scenario: ScenarioOpt = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="folder for summary.json (default: $GRIDSWARM_OUT)")]
+    = None,
     set_: SetOpt = None,
 ) -> None:
     """Run the coordinator: discover agents, announce, drive the clock, gather the summary."""
-    from gridswarm.config import load_scenario
     from gridswarm.coordinator.coordinator import run_coordinator
+    from gridswarm.envconfig import load, out_dir
 
     try:
-        run_coordinator(load_scenario(scenario, set_), out)
+        run_coordinator(load(scenario, set_), out_dir(out, None))
     except GridswarmError as exc:
         _fail(exc)
     except KeyboardInterrupt:
@@ -108,13 +126,13 @@ def coordinator(
 
 
 @app.command()
-def record(scenario: ScenarioOpt, out: OutOpt = Path("gridswarm-run"), set_: SetOpt = None) -> None:
+def record(scenario: ScenarioOpt = None, out: OutOpt = None, set_: SetOpt = None) -> None:
     """Record every message of a run into OUT/run.mcap (survives SIGINT/SIGTERM with a complete file)."""
-    from gridswarm.config import load_scenario
     from gridswarm.coordinator.record_node import run_recorder
+    from gridswarm.envconfig import load, out_dir
 
     try:
-        report = run_recorder(load_scenario(scenario, set_), out)
+        report = run_recorder(load(scenario, set_), out_dir(out, Path("gridswarm-run")))
     except GridswarmError as exc:
         _fail(exc)
     typer.echo(json.dumps(report))

@@ -78,6 +78,7 @@ class NeighbourTable:
         self._usable: dict[tuple[int, int], dict[int, tuple[int, int, Values]]] = {p: {} for p in self.links}
         self._chosen: dict[tuple[int, int], tuple[int, Values]] = {}
         self._forgotten: set[int] = set()
+        self._sources: dict[str, str] = {}  # key expression → source agent
         self._cond = threading.Condition()
         self._u = {f: np.zeros((1, n_all)) for f in self.fields}
         self._heard = np.zeros(n_all, dtype=bool)
@@ -85,8 +86,12 @@ class NeighbourTable:
     # -- the callback side -------------------------------------------------------------------------------
     def on_sample(self, key_expr: str, payload: bytes, mac: bytes | None = None) -> None:
         recv_ns = time.time_ns()
-        parts = split_key(key_expr)
-        source = parts[1] if parts else key_expr
+        source = self._sources.get(key_expr)
+        if source is None:
+            parts = split_key(key_expr)
+            source = parts[1] if parts else key_expr
+            if len(self._sources) < 4 * len(self.ids) + 64:  # bounded: a flood of odd keys cannot grow it
+                self._sources[key_expr] = source
         with self._cond:
             if source not in self.column:
                 self.drops.count(source, Drop.UNKNOWN_SOURCE, key_expr)

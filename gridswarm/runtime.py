@@ -94,7 +94,10 @@ class Agent:
             s.declare_subscriber(coord_key(run, "status"), self._on_status),
         ]
         channels = [*self.family.channels, "links", "status"]
-        self.pubs = {(a, ch): s.declare_publisher(key(run, a, ch)) for a in self.ids for ch in channels}
+        # lockstep cannot lose a state (the barrier would stall), so publishers wait rather than drop
+        congestion = zenoh.CongestionControl.BLOCK if self.scenario.mode == "lockstep" else None
+        self.pubs = {(a, ch): s.declare_publisher(key(run, a, ch), congestion_control=congestion)
+                     for a in self.ids for ch in channels}
         self._declared += list(self.pubs.values())
         self.membership = Membership(s, run, self.ids, expected_participants(self.scenario))
         return self

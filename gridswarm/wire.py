@@ -124,14 +124,20 @@ class MessageType:
     doc: str = ""
 
     def check(self, body: Any) -> None:
-        if not isinstance(body, dict):
+        if type(body) is not dict:
             raise Rejected(Drop.BODY, "body must be a map")
         for name, spec in self.fields.items():
-            if name not in body:
+            value = body.get(name, _ABSENT)
+            if value is _ABSENT:
                 if spec.required:
                     raise Rejected(Drop.BODY, f"missing field {name}")
                 continue
-            _check_field(name, body[name], spec)
+            # the hot path: a finite float inside its range; everything else takes the full check
+            if spec.kind == "float" and type(value) is float and math.isfinite(value) and (
+                (spec.lo is None or value >= spec.lo) and (spec.hi is None or value <= spec.hi)
+            ):
+                continue
+            _check_field(name, value, spec)
 
     def json_schema(self) -> dict[str, Any]:
         envelope = {
@@ -158,6 +164,7 @@ class MessageType:
 
 
 _TYPES: dict[str, MessageType] = {}
+_ABSENT = object()
 
 
 def register(message_type: MessageType) -> MessageType:
@@ -210,23 +217,25 @@ def decode(payload: bytes, max_bytes: int = MAX_PAYLOAD_BYTES) -> Envelope:
         msg = msgpack.unpackb(payload, raw=False, strict_map_key=True)
     except Exception as exc:  # msgpack raises several unrelated types for garbage
         raise Rejected(Drop.MALFORMED, type(exc).__name__) from None
-    if not isinstance(msg, dict):
+    if type(msg) is not dict:
         raise Rejected(Drop.MALFORMED, "not a map")
-    if msg.get("v") != SCHEMA_VERSION:
-        raise Rejected(Drop.VERSION, repr(msg.get("v")))
+    v = msg.get("v")
+    if v != SCHEMA_VERSION or type(v) is not int:
+        raise Rejected(Drop.VERSION, repr(v))
     try:
         type_, src, seq, t_sim, t_pub, body = (
             msg["type"], msg["src"], msg["seq"], msg["t_sim"], msg["t_pub"], msg["body"]
         )
     except KeyError as exc:
         raise Rejected(Drop.ENVELOPE, f"missing {exc.args[0]}") from None
-    if not isinstance(type_, str) or not isinstance(src, str):
+    # `type(x) is int` also refuses bools (a subclass of int), and is the cheapest check there is
+    if type(type_) is not str or type(src) is not str:
         raise Rejected(Drop.ENVELOPE, "type and src must be strings")
-    if isinstance(seq, bool) or not isinstance(seq, int) or seq < 0:
+    if type(seq) is not int or seq < 0:
         raise Rejected(Drop.ENVELOPE, "seq must be a non-negative integer")
-    if isinstance(t_pub, bool) or not isinstance(t_pub, int) or not 0 <= t_pub <= _T_PUB_MAX:
+    if type(t_pub) is not int or not 0 <= t_pub <= _T_PUB_MAX:
         raise Rejected(Drop.ENVELOPE, "t_pub must be integer ns")
-    if isinstance(t_sim, bool) or not isinstance(t_sim, (int, float)):
+    if type(t_sim) is not float and type(t_sim) is not int:
         raise Rejected(Drop.ENVELOPE, "t_sim must be a number")
     if not math.isfinite(t_sim):
         raise Rejected(Drop.NON_FINITE, "t_sim")

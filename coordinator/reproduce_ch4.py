@@ -1,0 +1,199 @@
+"""`gridswarm reproduce ch4`: every number of thesis chapter 4 beside ours, figures like 4.3–4.9, and the
+validation of the network-case importer against ANDES.
+
+Readings (DESIGN.md §3): ``contrarian_gain`` 1 (literal 4.18) or 2; the r2 sweep's ω_1..3 either 7 rad/s
+(``homogeneous``) or Table 4.2 Case 1 (``literal``); the importer's lossy (Kuramoto–Sakaguchi) or lossless
+(thesis) coupling. ``quick`` shortens runs and sweeps (the numbers move a little; the story does not).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from gridswarm.agents.generator_systems import KUNDUR_K
+from gridswarm.coordinator import ch4_andes, ch4_bifurcation, ch4_figures, ch4_kundur, ch4_systems
+from gridswarm.coordinator.thesis import Row
+
+Array = np.ndarray
+THESIS_KUNDUR = {1: (-3.12, 0.06), 2: (-2.60, 0.05)}  # §4.1.3: inter-area, intra-area phase difference, rad
+
+
+def _kundur_rows(runs: list[ch4_kundur.KundurRun]) -> list[Row]:
+    rows = []
+    for r in runs:
+        exp = f"Kundur two-area, Case {r.case}"
+        inter_t, intra_t = THESIS_KUNDUR[r.case]
+        eq = r.equilibrium
+        if r.locked:
+            note = f"equilibrium solver: {eq.delta[2]:.4f} / {eq.delta[1]:.4f} rad" if eq else "solver found none"
+            rows.append(Row(exp, "inter-area δ3 − δ1", inter_t, round(r.inter, 4), r.reading, "rad", note))
+            rows.append(Row(exp, "intra-area δ2 − δ1", intra_t, round(r.intra, 4), r.reading, "rad",
+                            f"δ4 − δ3 = {r.intra2:.4f} rad"))
+        else:
+            why = (f"no locked state: |Σ_area1(ω_i − αΩ)| = {r.demand:.3f} > Σ inter-area |W| = {r.capacity:.3f}; "
+                   f"area 2 slips at {r.slip:.2f} rad/s; equilibrium solver: "
+                   f"{'none found' if eq is None else 'found one (?)'}")
+            rows.append(Row(exp, "inter-area δ3 − δ1", inter_t, None, r.reading, "rad", why))
+            rows.append(Row(exp, "intra-area δ2 − δ1", intra_t, None, r.reading, "rad",
+                            f"areas drift apart; time-mean δ2 − δ1 = {r.intra:.4f} rad"))
+        rows.append(Row(exp, "tie-line demand |Σ_area1(ω_i − αΩ)|", None, round(r.demand, 4), r.reading, "rad/s²",
+                        f"capacity Σ inter-area |W| = {r.capacity:.4f}; lock needs demand ≤ capacity"))
+    return rows
+
+
+def _cluster_rows(three: ch4_systems.ClusterRun, pi: ch4_systems.ClusterRun, tw: ch4_systems.ClusterRun,
+                  n: int) -> list[Row]:
+    r3 = three.final_r()
+    seps = [three.separation(a, b) for a, b in ((0, 1), (0, 2), (1, 2))]
+    return [
+        Row("three-area six-machine", "min per-area R", "clusters per area", round(float(r3.min()), 4),
+            "literal κ = 1, our data", "", "the thesis gives no data; ours in generator_systems.three_area"),
+        Row("three-area six-machine", "inter-cluster separations", "clusters (PSAT heat map)",
+            " / ".join(f"{s:.3f}" for s in seps), "literal κ = 1, our data", "rad", "2π/3 = 2.094"),
+        Row(f"N = {n} π-state", "min per-area R", None, round(float(pi.final_r().min()), 4), "our parameters", "",
+            f"global R = {pi.r_global[-50:].mean():.4f}"),
+        Row(f"N = {n} π-state", "cluster separation |ψ2 − ψ1|", round(np.pi, 4), round(pi.separation(0, 1), 4),
+            "our parameters", "rad", "thesis: clusters π apart"),
+        Row(f"N = {n} travelling wave", "cluster separation |ψ2 − ψ1|", "< π", round(tw.separation(0, 1), 4),
+            "area 2 ω shifted by 0.35 rad/s", "rad", f"min per-area R = {tw.final_r().min():.4f}"),
+    ]
+
+
+def _bifurcation_rows(r1: ch4_bifurcation.Sweep, r2: dict[str, ch4_bifurcation.Sweep],
+                      chim: ch4_bifurcation.Chimera) -> list[Row]:
+    def stable_inter(i: int) -> str:
+        st = [e for e in r1.equilibria[i] if e.stable]
+        return " / ".join(f"{abs(float(np.angle(np.exp(1j * (e.delta[2] - e.delta[0]))))):.3f}" for e in st) or "none"
+
+    exp = "bifurcation r1 (4.22)"
+    read = "homogeneous ω = mean Table 4.2 Case 1"
+    rows = [
+        Row(exp, "behaviour over r1 ∈ [−1, 1]", "period doubling |r1| ≤ 0.5, chaos beyond",
+            f"every run settles (max final wobble {r1.wobble.max():.2e} rad)", read, "",
+            "damped, symmetric W: an energy function decreases, so no chaos is possible"),
+        Row(exp, "stable |δ3 − δ1| at r1 = −1", None, stable_inter(0), read, "rad", "in-phase for r1 < 0"),
+        Row(exp, "stable |δ3 − δ1| at r1 = +1", None, stable_inter(len(r1.values) - 1), read, "rad",
+            "π-state for r1 > 0; at r1 = 0 the areas decouple (neutral)"),
+    ]
+    fixed_break = None
+    for reading, sw in r2.items():
+        s = ch4_bifurcation.summary_r2(sw)
+        read = "ω_1..3 = 7 rad/s" if reading == "homogeneous" else "ω_1..3 from Table 4.2 Case 1"
+        exp = f"bifurcation r2 = ω_4 (4.23), {reading}"
+        lock = f"{s['locked_min']:.1f}–{s['locked_max']:.1f}" if s["locked_min"] is not None else None
+        if reading == "homogeneous":
+            fixed_break = s["area2_break"]
+        rows += [
+            Row(exp, "r2 where all four machines lock", 7.0, lock, read, "rad/s",
+                "" if lock else "no r2 in [5, 12] locks: ω_4 stays far below ω_3"),
+            Row(exp, "r2 where area 2 loses synchrony", 10.0, None if s["area2_never"] else s["area2_break"], read,
+                "rad/s", "area 2 is never synchronized in [5, 12]" if s["area2_never"] else
+                "fixed start: δ4 − δ3 slips; area 1 " + ("stays locked" if s["area1_always"] else "breaks too")),
+            Row(exp, "r2 where area 2 slips against area 1 (whole)", None, s["inter_break"], read, "rad/s",
+                "tie-line budget (r2 − 7)/2 = Σ inter k = 0.717 at r2 = 8.43" if reading == "homogeneous" else ""),
+            Row(exp, "largest r2 with a locked equilibrium", None, s["equilibrium_max"], read, "rad/s",
+                "continuation in r2 from the π-state"),
+        ]
+    ramp = f"ω_4 ramp 7 → 12 rad/s over {chim.t[-1]:.0f} s"
+    rows += [
+        Row("chimera (Figure 4.9)", "time area 2 loses synchrony", 250.0, chim.t_break, ramp, "s",
+            "first full slip of δ4 − δ3; depends on the ramp we chose, its ω_4 does not"),
+        Row("chimera (Figure 4.9)", "ω_4 when area 2 loses synchrony", 10.0,
+            None if chim.omega4_break is None else round(chim.omega4_break, 3), "homogeneous, up-ramp", "rad/s",
+            f"the fixed-start sweep breaks at {fixed_break}: inertia makes the break hysteretic"),
+        Row("chimera (Figure 4.9)", "ω_4 when area 2 slips against area 1", None,
+            None if chim.omega4_inter is None else round(chim.omega4_inter, 3), "homogeneous, up-ramp", "rad/s",
+            f"t = {chim.t_inter} s"),
+        Row("chimera (Figure 4.9)", "min R of area 1 after start-up", "stays synchronized", round(chim.r1_min, 5),
+            "homogeneous, up-ramp", "", ""),
+    ]
+    signs = ch4_bifurcation.eigen_signs()
+    for name, thesis in (("anti-phase (π)", "< 0"), ("in-phase (0)", "> 0"), ("incoherent (π/2)", "= 0")):
+        rows.append(Row("eigenvalue signs (4.24)", f"λ at {name}", thesis, round(signs["contrarian"][name], 6),
+                        "contrarian pair σ = −1, k = 1", "1/s²", f"conformist pair: {signs['conformist'][name]:.3g}"))
+    return rows
+
+
+def _andes_rows(v: dict, fine: dict | None) -> list[Row]:
+    exp = "ANDES validation (kundur GENCLS)"
+    eb, ea = v["error_exact_deg"]
+    ab, aa = v["error_agents_deg"]
+    lb, la = v["error_lossless_deg"]
+    k1 = np.array(KUNDUR_K[1])
+    thesis_ratio = float((k1[0, 1] + k1[2, 3]) / 2 / k1[:2, 2:].mean())
+    target = "issue target < 0.01 (ANDES tstep 2 ms, tol 1e-9)"
+    rows = [
+        Row(exp, "max |Δ(δ_i − δ_1)| before the trip", None, float(f"{eb:.3g}"), "lossy, DOP853", "deg", target),
+        Row(exp, "max |Δ(δ_i − δ_1)| after the trip", None, float(f"{ea:.3g}"), "lossy, DOP853", "deg", target),
+        Row(exp, "max |Δ(δ_i − δ_1)| after the trip, ours tripped at 2 s + 50 µs", None,
+            float(f"{v['error_event_deg'][1]:.3g}"), "lossy, DOP853", "deg",
+            "ANDES's trapezoid step over its 0.1 ms event step acts as a trip at its midpoint"),
+        *([Row(exp, "max |Δ(δ_i − δ_1)| after the trip, ANDES tstep 1 ms", None,
+               float(f"{fine['error_exact_deg'][1]:.3g}"), "lossy, DOP853", "deg",
+               f"{ea / fine['error_exact_deg'][1]:.2f}× smaller than at 2 ms; tripped at 2 s + 50 µs: "
+               f"{fine['error_event_deg'][1]:.2g} ({v['error_event_deg'][1] / fine['error_event_deg'][1]:.1f}× "
+               "smaller): the step error shrinks, the event-step part does not")]
+          if fine else []),
+        Row(exp, "max |Δ(δ_i − δ_1)| after the trip, agents' step", None, float(f"{max(ab, aa):.3g}"),
+            "lossy, RK4 + first-order hold, dt = 2 ms", "deg", ""),
+        Row(exp, "max |Δ(δ_i − δ_1)| after the trip", None, float(f"{max(lb, la):.3g}"), "lossless (thesis)",
+            "deg", "what dropping the transfer conductances costs"),
+    ]
+    for name, a, o in zip(("inter-area", "local 1", "local 2"), v["andes_hz"], v["ours_hz"], strict=True):
+        rows.append(Row(exp, f"{name} mode", None, round(float(o), 6), "lossy", "Hz",
+                        f"ANDES ss.EIG {a:.6f} Hz, relative difference {abs(o - a) / a:.1e}"))
+    rows.append(Row(exp, "inter-area mode", None, round(float(v["lossless_hz"][0]), 4), "lossless (thesis)", "Hz",
+                    f"ANDES {v['andes_hz'][0]:.4f} Hz"))
+    rows.append(Row(exp, "intra/inter coupling ratio", round(thesis_ratio, 2), round(v["k_ratio"], 2),
+                    "K (4.19) vs k_ij = E_iE_j|Y_ij| of the case", "", "same block structure"))
+    return rows
+
+
+def _andes_table(v: dict, path: Path) -> None:
+    lines = ["| quantity | ANDES | ours (lossy) | ours (lossless) |", "| --- | --- | --- | --- |"]
+    for name, a, o, lo in zip(("inter-area mode [Hz]", "local mode 1 [Hz]", "local mode 2 [Hz]"), v["andes_hz"],
+                              v["ours_hz"], v["lossless_hz"], strict=True):
+        lines.append(f"| {name} | {a:.6f} | {o:.6f} | {lo:.6f} |")
+    eb, ea = v["error_exact_deg"]
+    lb, la = v["error_lossless_deg"]
+    lines.append(f"| max angle-difference error before / after trip [deg] | — | {eb:.2e} / {ea:.2e} | "
+                 f"{lb:.2f} / {la:.2f} |")
+    lines.append(f"| intra/inter coupling ratio | — | {v['k_ratio']:.2f} | (thesis K 4.19: 10.95) |")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def reproduce(out: Path, quick: bool) -> list[Row]:
+    out.mkdir(parents=True, exist_ok=True)
+    dur = 30.0 if quick else 60.0
+    runs = ch4_kundur.all_runs(dur)
+    ch4_figures.fig_4_3([r for r in runs if r.gain == 1.0], out / "fig4_3_literal.png")
+    ch4_figures.fig_4_3([r for r in runs if r.gain == 2.0], out / "fig4_3_gain2.png")
+    n = 500
+    three = ch4_systems.three_area_run(duration=40.0 if quick else 80.0)
+    pi = ch4_systems.population_run(n, 0.0, duration=20.0 if quick else 60.0)
+    tw = ch4_systems.population_run(n, 0.35, duration=20.0 if quick else 60.0)
+    ch4_figures.fig_clusters(three, out / "fig4_4_three_area.png", "three areas (circle plot)")
+    ch4_figures.fig_clusters(pi, out / "fig4_5_pi_state.png", f"π-state, N = {n}")
+    ch4_figures.fig_clusters(tw, out / "fig4_6_travelling_wave.png", f"travelling wave, N = {n}")
+    r1 = ch4_bifurcation.r1_sweep(np.linspace(-1, 1, 11 if quick else 41), duration=60.0 if quick else 150.0)
+    r2 = {reading: ch4_bifurcation.r2_sweep(np.linspace(5, 12, 15 if quick else 36), reading,
+                                            duration=80.0 if quick else 150.0)
+          for reading in ("homogeneous", "literal")}
+    chim = ch4_bifurcation.chimera(duration=400.0, dt=0.02 if quick else 0.01)
+    ch4_figures.fig_4_8(r1, list(r2.values()), out / "fig4_8_bifurcation.png")
+    ch4_figures.fig_4_9(chim, out / "fig4_9_chimera.png")
+    v = ch4_andes.validate(None, tf=5.0 if quick else 20.0)
+    fine = None if quick else ch4_andes.validate(None, tf=20.0, tstep=1e-3)
+    ch4_figures.fig_andes(v, out / "andes_validation.png")
+    _andes_table(v, out / "andes_validation.md")
+    (out / "andes_validation.json").write_text(json.dumps({
+        "andes_hz": list(map(float, v["andes_hz"])), "ours_hz": list(map(float, v["ours_hz"])),
+        "lossless_hz": list(map(float, v["lossless_hz"])), "error_exact_deg": v["error_exact_deg"],
+        "error_agents_deg": v["error_agents_deg"], "error_lossless_deg": v["error_lossless_deg"],
+        "error_event_deg": v["error_event_deg"],
+        "k_ratio": v["k_ratio"], "andes_seconds": v["run"].seconds, "tf": float(v["t"][-1]),
+    }, indent=2))
+    return _kundur_rows(runs) + _cluster_rows(three, pi, tw, n) + _bifurcation_rows(r1, r2, chim) + _andes_rows(v, fine)

@@ -1,0 +1,288 @@
+"""docker-compose.yml, proven without a Docker engine: in sync with `gridswarm compose`, accepted by Docker
+Compose v2 itself (`docker compose config`, from the compose-go wheel) and refused when broken, and its services
+run as local processes — same commands, same environment, a loopback router — to a complete recording in which
+every scaled replica is a distinct agent, equal to the in-process engine."""
+
+from __future__ import annotations
+
+import importlib.metadata
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from conftest import ROOT, SCENARIOS, gridswarm
+
+from gridswarm.bus import free_tcp_endpoint
+from gridswarm.config import load_scenario
+from gridswarm.coordinator.compose import OPTIONAL, compose_text, count_variable
+from gridswarm.coordinator.recording import iter_messages, trajectories
+from gridswarm.family import family
+
+pytestmark = pytest.mark.timeout(150)  # a cap for a loaded machine; the run test takes ~6 s when quiet
+
+COMPOSE_FILE = ROOT / "docker-compose.yml"
+# What docker/Dockerfile installs on the image's PATH, mapped onto this checkout.
+IMAGE_BIN = {"gridswarm-entrypoint": ROOT / "docker" / "entrypoint.sh",
+             "gridswarm-healthcheck": ROOT / "docker" / "healthcheck.py"}
+
+
+def compose_binary() -> Path:
+    """The Docker Compose v2 binary inside the compose-go wheel. Its `docker-compose` console script wraps the
+    binary but drops the exit code (always 0), so tests call the binary itself."""
+    dist = importlib.metadata.distribution("compose-go")
+    found = next(f for f in dist.files or [] if f.name == "docker-compose" and f.parent.name == "compose")
+    return Path(dist.locate_file(found))
+
+
+def docker_compose(*args: str, file: Path = COMPOSE_FILE, env: dict[str, str] | None = None,
+                   ) -> subprocess.CompletedProcess[str]:
+    # Only the variables a test sets: interpolation must not pick up a developer's own GRIDSWARM_* exports.
+    base = {k: v for k, v in os.environ.items() if not k.startswith(("GRIDSWARM_", "NETEM", "COMPOSE_"))}
+    return subprocess.run([str(compose_binary()), "-f", str(file), "--project-directory", str(ROOT), *args],
+                          capture_output=True, text=True, timeout=30, env={**base, **(env or {})}, check=False)
+
+
+def compose_model(env: dict[str, str] | None = None, *profiles: str) -> dict[str, Any]:
+    """The file as Compose resolves it (interpolation, profiles, defaults), read back with PyYAML."""
+    flags = [arg for p in profiles for arg in ("--profile", p)]
+    proc = docker_compose(*flags, "config", env=env)
+    assert proc.returncode == 0, proc.stderr
+    return yaml.safe_load(proc.stdout)
+
+
+def test_the_checked_in_file_is_the_generators_output_for_the_default_scenario() -> None:
+    assert COMPOSE_FILE.read_text() == compose_text(SCENARIOS / "demo.toml", COMPOSE_FILE)
+
+
+def test_docker_compose_v2_accepts_the_file_with_every_profile() -> None:
+    version = subprocess.run([str(compose_binary()), "version"], capture_output=True, text=True, check=True)
+    assert "v2." in version.stdout
+    for profiles in [[], *(["--profile", p] for p in OPTIONAL)]:
+        proc = docker_compose(*profiles, "config", "-q")
+        assert proc.returncode == 0, proc.stderr
+
+
+@pytest.mark.parametrize(
+    ("edit", "env", "complaint"),
+    [
+        (lambda t: t.replace("    command: [gridswarm, coordinator]", "    comand: [gridswarm, coordinator]"), {},
+         "comand"),
+        (lambda t: t, {"GRIDSWARM_KURAMOTO_N": "many"}, "replicas"),
+        (lambda t: t.replace("        condition: service_healthy", "        condition: service_happy", 1), {},
+         "depends_on.router.condition"),
+        (lambda t: t.replace("  recorder:\n", "  recorder:\n    network_mode: service:nowhere\n"), {}, "nowhere"),
+    ],
+    ids=["misspelt-key", "replicas-not-a-number", "bad-depends-condition", "unknown-network-service"],
+)
+def test_docker_compose_v2_refuses_a_broken_file(tmp_path: Path, edit: Any, env: dict[str, str],
+                                                  complaint: str) -> None:
+    broken = tmp_path / "docker-compose.yml"
+    broken.write_text(edit(COMPOSE_FILE.read_text()))
+    proc = docker_compose("config", "-q", file=broken, env=env)
+    assert proc.returncode != 0
+    assert complaint in proc.stderr, proc.stderr
+
+
+def test_default_services_are_the_launchers_processes_and_extras_sit_behind_profiles() -> None:
+    model = compose_model()
+    assert set(model["services"]) == {"router", "coordinator", "recorder", "kuramoto"}
+    assert model["services"]["kuramoto"]["deploy"]["replicas"] == 6  # demo.toml: kuramoto.n = 6
+    assert model["services"]["kuramoto"]["command"] == ["gridswarm", "agent", "--id", "kuramoto/auto"]
+    full = compose_model(None, *OPTIONAL)
+    assert set(full["services"]) - set(model["services"]) == set(OPTIONAL)
+    assert full["services"]["viewer"]["ports"][0]["published"] == "9090"
+    assert full["services"]["arduino"]["devices"][0]["source"] == "/dev/ttyACM0"
+    netem = full["services"]["netem"]
+    assert netem["cap_add"] == ["NET_ADMIN"] and netem["network_mode"] == "service:router"
+    assert netem["environment"]["NETEM"] == "delay 250ms loss 10%"
+    scaled = compose_model({count_variable("kuramoto"): "40", "GRIDSWARM_SET": "run.mode=realtime"})
+    agents = scaled["services"]["kuramoto"]
+    assert agents["deploy"]["replicas"] == 40
+    assert agents["environment"]["GRIDSWARM_SET"] == "kuramoto.n=40;run.mode=realtime"
+
+
+def test_the_generator_follows_any_scenario_file(tmp_path: Path) -> None:
+    scenario = tmp_path / "scenarios" / "three.toml"
+    scenario.parent.mkdir()
+    scenario.write_text((SCENARIOS / "demo.toml").read_text().replace('name = "demo"', 'name = "three"')
+                        .replace("n = 6", "n = 3"))
+    out = tmp_path / "docker-compose.yml"
+    gridswarm("compose", str(scenario), "--out", str(out))
+    proc = subprocess.run([str(compose_binary()), "-f", str(out), "config", "--format", "json"],
+                          capture_output=True, text=True, timeout=30, check=True)
+    agents = json.loads(proc.stdout)["services"]["kuramoto"]
+    assert agents["deploy"]["replicas"] == 3
+    assert agents["environment"]["GRIDSWARM_SCENARIO"] == "/scenarios/three.toml"
+    assert agents["environment"]["GRIDSWARM_RUN_ID"] == "three"
+    mount = agents["volumes"][0]
+    assert (mount["source"], mount["target"], mount["read_only"]) == (str(scenario), "/scenarios/three.toml", True)
+
+
+@pytest.mark.parametrize("scenario", sorted(SCENARIOS.glob("*.toml")), ids=lambda p: p.stem)
+def test_every_shipped_scenario_gets_one_service_per_family_scaled_to_its_agents(scenario: Path,
+                                                                               tmp_path: Path) -> None:
+    out = tmp_path / "docker-compose.yml"
+    out.write_text(compose_text(scenario, out))
+    proc = subprocess.run([str(compose_binary()), "-f", str(out), "--project-directory", str(ROOT), "config",
+                           "--format", "json"], capture_output=True, text=True, timeout=30, check=False)
+    assert proc.returncode == 0, proc.stderr
+    services = json.loads(proc.stdout)["services"]
+    sc = load_scenario(scenario)
+    ids = family(sc.run.family).population(sc).ids
+    agents = {name: s for name, s in services.items() if "agent" in s["command"]}
+    assert {name: s["deploy"]["replicas"] for name, s in agents.items()} == dict(Counter(a.split("/")[0] for a in ids))
+    assert {s["environment"]["GRIDSWARM_SCENARIO"] for s in agents.values()} == {scenario.stem}  # the image has it
+
+
+@pytest.mark.parametrize("service", ["viewer", "arduino"])
+def test_optional_services_use_options_their_command_has(service: str) -> None:
+    import typer
+
+    from gridswarm import cli
+
+    command = compose_model(None, service)["services"][service]["command"]
+    assert command[0] == "gridswarm"
+    node = typer.main.get_command(cli.app)
+    words = command[1:]
+    while hasattr(node, "commands"):  # a group (typer may bring its own click: no isinstance)
+        if not words or words[0] not in node.commands:
+            pytest.skip(f"`{' '.join(command[:2])}` is not registered yet (another issue's plugin)")
+        node, words = node.commands[words[0]], words[1:]
+    known = {opt for p in node.params for opt in p.opts}
+    assert {w for w in words if w.startswith("--")} <= known
+
+
+# -- the services as local processes --------------------------------------------------------------------------------
+
+
+def _option_help(command: str) -> str:
+    import typer
+
+    from gridswarm import cli
+
+    return " ".join(str(getattr(p, "help", "") or "") for p in typer.main.get_command(cli.app).commands[command].params)
+
+
+class LocalSwarm:
+    """Compose services as processes on this machine: the image's entrypoint and command, the service's
+    environment, container hostnames and volumes mapped to loopback and folders."""
+
+    def __init__(self, model: dict[str, Any], tmp: Path) -> None:
+        self.services = model["services"]
+        self.endpoint = free_tcp_endpoint()
+        self.volumes = tmp / "volumes"
+        self.bin = tmp / "bin"
+        self.bin.mkdir()
+        for name, target in IMAGE_BIN.items():
+            (self.bin / name).symlink_to(target)
+        self.logs = tmp / "logs"
+        self.logs.mkdir()
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+
+    def _local(self, value: str, service: dict[str, Any]) -> str:
+        value = value.replace("tcp/router:7447", self.endpoint).replace("tcp/0.0.0.0:7447", self.endpoint)
+        for mount in service.get("volumes", []):
+            if mount["type"] == "volume" and value.startswith(mount["target"]):
+                value = str(self.volumes / mount["source"]) + value[len(mount["target"]):]
+        return value
+
+    def env(self, name: str) -> dict[str, str]:
+        service = self.services[name]
+        base = {k: v for k, v in os.environ.items() if not k.startswith("GRIDSWARM_")}
+        path = os.pathsep.join([str(self.bin), str(Path(sys.executable).parent), base.get("PATH", "")])
+        own = {k: self._local(str(v), service) for k, v in (service.get("environment") or {}).items()}
+        return {**base, "PATH": path, "PYTHONUNBUFFERED": "1", **own}
+
+    def start(self, name: str, replica: int = 1) -> subprocess.Popen[bytes]:
+        service = self.services[name]
+        command = ["gridswarm-entrypoint", *(self._local(a, service) for a in service["command"])]
+        log = (self.logs / f"{name}-{replica}.log").open("wb")
+        proc = subprocess.Popen(command, env=self.env(name), stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL)
+        self.procs[f"{name}-{replica}"] = proc
+        return proc
+
+    def wait_healthy(self, name: str, timeout_s: float = 45) -> None:
+        test = self.services[name]["healthcheck"]["test"]
+        assert test[0] == "CMD"
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if subprocess.run(test[1:], env=self.env(name), capture_output=True, check=False).returncode == 0:
+                return
+            time.sleep(0.2)
+        raise AssertionError(f"{name} not healthy within {timeout_s} s")
+
+    def wait(self, names: list[str], timeout_s: float) -> dict[str, int]:
+        deadline = time.monotonic() + timeout_s
+        for key in names:
+            try:
+                self.procs[key].wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                raise AssertionError(f"{key} still running; log:\n{self.log(key)}") from None
+        return {key: self.procs[key].returncode for key in names}
+
+    def log(self, key: str) -> str:
+        return (self.logs / f"{key}.log").read_text(errors="replace")
+
+    def stop(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        for proc in self.procs.values():
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def test_compose_services_run_as_processes_and_every_replica_is_a_distinct_agent(tmp_path: Path) -> None:
+    if "auto" not in _option_help("agent"):
+        pytest.skip("needs `gridswarm agent --id <family>/auto`: issue 9's changes to gridswarm/cli.py and "
+                    "coordinator/coordinator.py")
+    n, run_id = 4, f"compose-{os.getpid()}"
+    sets = "run.duration=0.5"
+    model = compose_model({count_variable("kuramoto"): str(n), "GRIDSWARM_RUN_ID": run_id, "GRIDSWARM_SET": sets})
+    replicas = model["services"]["kuramoto"]["deploy"]["replicas"]
+    assert replicas == n
+    swarm = LocalSwarm(model, tmp_path)
+    try:
+        swarm.start("router")
+        swarm.wait_healthy("router")  # depends_on: service_healthy, with the service's own healthcheck
+        swarm.start("coordinator")
+        swarm.start("recorder")
+        for replica in range(1, replicas + 1):
+            swarm.start("kuramoto", replica)  # identical command and environment for every replica
+        names = ["coordinator-1", "recorder-1", *(f"kuramoto-{r}" for r in range(1, replicas + 1))]
+        codes = swarm.wait(names, timeout_s=60)
+        assert codes == dict.fromkeys(names, 0), {k: swarm.log(k)[-2000:] for k, c in codes.items() if c}
+    finally:
+        swarm.stop()
+
+    out = tmp_path / "volumes" / "runs" / run_id
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["state"] == "done" and summary["run_id"] == run_id
+    claimed = [json.loads(swarm.log(f"kuramoto-{r}").strip().splitlines()[-1])["id"] for r in range(1, n + 1)]
+    expected = {f"kuramoto/{i}" for i in range(1, n + 1)}
+    assert sorted(claimed) == sorted(expected)  # every replica claimed its own id
+    assert len({a["pid"] for a in summary["agents"]}) == n
+    state_topics = {m.topic for m in iter_messages(out / "run.mcap") if m.topic.endswith("/state")}
+    assert state_topics == {f"gs/{run_id}/{a}/state" for a in expected}
+
+    # The same scenario run in-process by the launcher's engine: the compose run equals it to the last bit.
+    engine = tmp_path / "engine"
+    gridswarm("run", str(SCENARIOS / "demo.toml"), "--mode", "engine", "--out", str(engine),
+              "--set", f"kuramoto.n={n}", "--set", sets)
+    ours, ref = (trajectories(d / "run.mcap", "kuramoto.state", "phase") for d in (out, engine))
+    assert set(ours) == set(ref) == expected
+    for agent in expected:
+        assert np.array_equal(ours[agent].value, ref[agent].value), agent
