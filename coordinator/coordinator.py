@@ -74,7 +74,8 @@ class Coordinator:
         self.pubs = {ch: s.declare_publisher(coord_key(run, ch), congestion_control=block)
                      for ch in ("run", "tick", "ref", "event", "status")}
         self._declared += list(self.pubs.values())
-        self.membership = Membership(s, run, COORDINATOR, expected_participants(self.scenario), self._on_leave)
+        self.membership = Membership(s, run, COORDINATOR, expected_participants(self.scenario), self._on_leave,
+                                     self._on_join)
         self.ready = Presence(s, run, expected_participants(self.scenario), "ready")
         return self
 
@@ -142,6 +143,14 @@ class Coordinator:
             with self._cond:
                 self.statuses[got[0]] = got[1].body
                 self.lost.pop(got[0], None)  # it had only left a little ahead of its report
+                self._cond.notify_all()
+
+    def _on_join(self, who: str) -> None:
+        """A lost agent's token is back (a re-plugged board, a restarted agent): it takes part again, and the end
+        waits for its closing report."""
+        with self._cond:
+            if self.lost.pop(who, None) is not None:
+                print(f"coordinator: {who} back at step {self.ticks}", flush=True)
                 self._cond.notify_all()
 
     def _on_leave(self, who: str, detected_ns: int) -> None:

@@ -112,7 +112,10 @@ class Swarm:
         self.spawn("coordinator", "coordinator", "--scenario", scen, "--out", str(self.out))
         if sc.record.enabled:
             self.spawn("recorder", "record", "--scenario", scen, "--out", str(self.out))
-        ids = list(family(sc.run.family).population(sc).ids)
+        bridged = {a for b in sc.launch.bridges for a in b.ids}
+        for n, b in enumerate(sc.launch.bridges, start=1):
+            self.spawn(f"bridge-{n}", *b.command, "--scenario", scen, *(arg for a in b.ids for arg in ("--id", a)))
+        ids = [a for a in family(sc.run.family).population(sc).ids if a not in bridged]
         size = sc.launch.agents_per_process
         for start in range(0, len(ids), size):
             shard = ids[start : start + size]

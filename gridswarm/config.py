@@ -80,9 +80,20 @@ class FaultConfig(Strict):
     )
 
 
+class BridgeConfig(Strict):
+    """Agents another process provides (a hardware bridge): the launcher starts that process instead of theirs."""
+
+    ids: list[str] = Field(min_length=1, description="agent ids the bridge speaks for, e.g. ['tcl/1', 'tcl/2']")
+    command: list[str] = Field(
+        min_length=1, description="gridswarm subcommand and options, e.g. ['bridge', 'arduino', '--simavr']; "
+        "the launcher appends --scenario FILE and one --id per agent"
+    )
+
+
 class LaunchConfig(Strict):
     agents_per_process: int = Field(1, ge=1, description="1: one process per agent; more: shard hosts")
     batch: bool = Field(False, description="a shard host sends one message per channel and step for all its agents")
+    bridges: list[BridgeConfig] = Field(default_factory=list, description="agents that come from bridges")
 
 
 class Burst(Strict):

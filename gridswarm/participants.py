@@ -32,13 +32,15 @@ class Presence:
 
     def __init__(
         self, session: zenoh.Session, run: str, expected: Iterable[str], which: str = "alive",
-        on_leave: Callable[[str, int], None] | None = None,
+        on_leave: Callable[[str, int], None] | None = None, on_join: Callable[[str], None] | None = None,
     ) -> None:
-        """``on_leave(who, wall ns)`` runs (on a Zenoh thread) when an expected participant's token goes."""
+        """``on_leave(who, wall ns)`` runs (on a Zenoh thread) when an expected participant's token goes,
+        ``on_join(who)`` when one's token comes (first, or back)."""
         self.expected = set(expected)
         self.present: set[str] = set()
         self.left: set[str] = set()
         self.on_leave = on_leave
+        self.on_join = on_join
         self._cond = threading.Condition()
         keys = alive_keys(run) if which == "alive" else ready_keys(run)
         self._sub = session.liveliness().declare_subscriber(keys, self._on_token, history=True)
@@ -54,6 +56,8 @@ class Presence:
             self._cond.notify_all()
         if sample.kind == zenoh.SampleKind.DELETE and who in self.expected and self.on_leave is not None:
             self.on_leave(who, time.time_ns())
+        if sample.kind == zenoh.SampleKind.PUT and who in self.expected and self.on_join is not None:
+            self.on_join(who)
 
     def wait_all(self, timeout_s: float, what: str) -> None:
         deadline = time.monotonic() + timeout_s
@@ -79,12 +83,12 @@ class Membership:
 
     def __init__(
         self, session: zenoh.Session, run: str, me: str | Iterable[str], expected: Iterable[str],
-        on_leave: Callable[[str, int], None] | None = None,
+        on_leave: Callable[[str, int], None] | None = None, on_join: Callable[[str], None] | None = None,
     ) -> None:
         self.session = session
         self.run = run
         self.mine = [me] if isinstance(me, str) else list(me)
-        self.alive = Presence(session, run, expected, "alive", on_leave)
+        self.alive = Presence(session, run, expected, "alive", on_leave, on_join)
         self._tokens: list[zenoh.LivelinessToken] = []
 
     def join(self, timeout_s: float) -> None:
@@ -94,8 +98,17 @@ class Membership:
         self.alive.wait_all(timeout_s, f"{', '.join(self.mine)} waiting for participants")
         self._tokens += [liveliness.declare_token(ready_key(self.run, a)) for a in self.mine]
 
-    def close(self) -> None:
-        self.alive.close()
+    def withdraw(self) -> None:
+        """Undeclare this process's alive and ready tokens (its device is gone for now); see `restore`."""
         for token in reversed(self._tokens):
             token.undeclare()
         self._tokens.clear()
+
+    def restore(self) -> None:
+        """Declare the alive and ready tokens again after `withdraw` (only after `join`)."""
+        liveliness = self.session.liveliness()
+        self._tokens += [liveliness.declare_token(k(self.run, a)) for k in (alive_key, ready_key) for a in self.mine]
+
+    def close(self) -> None:
+        self.alive.close()
+        self.withdraw()
