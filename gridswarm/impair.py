@@ -156,7 +156,11 @@ class EngineExchange:
         n = listens.shape[0]
         self.dst, self.src = np.nonzero(listens)
         self.window = impair.history_steps()
-        self._past: dict[int, tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]] = {}
+        # ring buffers over the window: slot s % depth holds step s (its seq, usable-at step, values)
+        depth = self.window + 1
+        self._seq = np.full(depth, -1, dtype=np.int64)
+        self._usable_at = np.full((depth, n, n), np.iinfo(np.int64).max)
+        self._values = {f: np.zeros((depth, n, n)) for f in self.fields}
         self.chosen_seq = np.full((n, n), -1, dtype=np.int64)
         self.chosen = {f: np.zeros((n, n)) for f in self.fields}
         corrupting = {f: np.zeros((n, n), dtype=bool) for f in self.fields}
@@ -175,21 +179,23 @@ class EngineExchange:
         usable_at[self.dst[ok], self.src[ok]] = seq + self.impair.delay_steps(fate.delay_s[ok])
         bias = np.zeros((n, n))
         bias[self.dst, self.src] = fate.bias
-        values = {}
+        slot = seq % len(self._seq)
+        self._seq[slot] = seq
+        self._usable_at[slot] = usable_at
         for f in self.fields:
-            v = np.broadcast_to(published[f][None, :], (n, n)).copy()
-            values[f] = np.where(self._corrupting[f] & (bias != 0), v + bias, v)
-        self._past[seq] = (usable_at, values)
-        self._past.pop(seq - self.window - 1, None)
+            v = np.broadcast_to(published[f][None, :], (n, n))
+            self._values[f][slot] = np.where(self._corrupting[f] & (bias != 0), v + bias, v)
 
     def inputs(self, k: int) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """field → (N, N) values and the (N, N) mask for computing step k."""
-        for s in range(max(0, k - 1 - self.window), k):
-            if s not in self._past:
-                continue
-            usable_at, values = self._past[s]
-            take = self.listens & (usable_at <= k - 1) & (s > self.chosen_seq)
-            self.chosen_seq[take] = s
-            for f in self.fields:
-                self.chosen[f][take] = values[f][take]
+        seq = self._seq[:, None, None]
+        usable = (seq >= 0) & (seq >= k - 1 - self.window) & (seq <= k - 1) & (self._usable_at <= k - 1)
+        candidate = np.where(usable & self.listens[None], seq, -1)
+        best_slot = candidate.argmax(axis=0)  # the newest usable step per link
+        best = np.take_along_axis(candidate, best_slot[None], axis=0)[0]
+        take = best > self.chosen_seq
+        self.chosen_seq[take] = best[take]
+        for f in self.fields:
+            newest = np.take_along_axis(self._values[f], best_slot[None], axis=0)[0]
+            self.chosen[f][take] = newest[take]
         return {f: v.copy() for f, v in self.chosen.items()}, self.chosen_seq >= 0
