@@ -17,10 +17,11 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import tomli_w
 
@@ -29,6 +30,9 @@ from gridswarm.config import BusConfig, Mode, Scenario, apply_override, load_sce
 from gridswarm.envconfig import EnvConfig, child_environ
 from gridswarm.errors import GridswarmError, ProcessFailedError, RunAborted
 from gridswarm.family import family
+
+if TYPE_CHECKING:
+    from gridswarm.coordinator.netplan import RealNetwork
 
 GRACE_S = 5.0
 _TAIL_LINES = 25
@@ -58,6 +62,8 @@ def resolve(path: str | Path, mode: Mode | None, overrides: list[str] | None) ->
     if mode is not None:
         apply_override(data, f"run.mode={mode}")
     apply_override(data, f"run.name={new_run_id(base.run.name)}")
+    if data["net"]["mode"] == "real":
+        data["bus"]["mode"] = "client"  # a real network is a router star: one TCP uplink per agent process
     chose_endpoint = any(o.startswith("bus.rendezvous") for o in overrides or [])
     if base.bus.rendezvous == BusConfig().rendezvous and not chose_endpoint:
         data["bus"]["rendezvous"] = free_tcp_endpoint()  # several runs may share a machine
@@ -82,9 +88,10 @@ def _command(*args: str) -> list[str]:
 class Swarm:
     """The children of one distributed run."""
 
-    def __init__(self, scenario: Scenario, out: Path) -> None:
+    def __init__(self, scenario: Scenario, out: Path, net: RealNetwork | None = None) -> None:
         self.scenario = scenario
         self.out = out
+        self.net = net  # --net real: every child runs in its network namespace
         self.children: list[Child] = []
         (out / "logs").mkdir(parents=True, exist_ok=True)
         self.scenario_file = out / "scenario.toml"
@@ -96,8 +103,9 @@ class Swarm:
         # GRIDSWARM_* are already in the resolved scenario file; applied again they would undo its unique run id.
         env = {**child_environ(), "PYTHONUNBUFFERED": "1"}
         # A new session: the launcher alone decides when and how its children are signalled.
+        command = _command(*args) if self.net is None else self.net.wrap(_command(*args))
         proc = subprocess.Popen(
-            _command(*args), stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+            command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
             start_new_session=True,
         )
         child = Child(name, proc, log_path, log)
@@ -108,7 +116,8 @@ class Swarm:
         sc, scen = self.scenario, str(self.scenario_file)
         if sc.bus.mode == "client" and EnvConfig.from_environ().router is None:  # else GRIDSWARM_ROUTER runs one
             router = self.spawn("router", "router", "--scenario", scen)
-            _wait_listening(router, sc.bus.rendezvous, sc.timing.join_timeout_s)  # clients fail to open without it
+            probe = self.net.probe if self.net is not None else None  # the router listens inside the hub namespace
+            _wait_listening(router, sc.bus.rendezvous, sc.timing.join_timeout_s, probe)  # clients fail without it
         self.spawn("coordinator", "coordinator", "--scenario", scen, "--out", str(self.out))
         if sc.record.enabled:
             self.spawn("recorder", "record", "--scenario", scen, "--out", str(self.out))
@@ -174,15 +183,20 @@ class Swarm:
             c.log.close()
 
 
-def _wait_listening(child: Child, endpoint: str, timeout_s: float) -> None:
-    """Until ``tcp/host:port`` accepts connections (the router is up)."""
+def _wait_listening(
+    child: Child, endpoint: str, timeout_s: float, probe: Callable[[str], None] | None = None
+) -> None:
+    """Until ``tcp/host:port`` accepts connections (the router is up); ``probe`` connects elsewhere (a netns)."""
     host, _, port = endpoint.removeprefix("tcp/").rpartition(":")
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if child.proc.poll() is not None:
             raise ProcessFailedError(child.name, child.proc.returncode, child.tail())
         try:
-            socket.create_connection((host.strip("[]"), int(port)), timeout=0.5).close()
+            if probe is not None:
+                probe(endpoint)
+            else:
+                socket.create_connection((host.strip("[]"), int(port)), timeout=0.5).close()
             return
         except OSError:
             time.sleep(0.05)
@@ -231,17 +245,27 @@ def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0) -> dict[str,
     if scenario.security.hmac and scenario.security.credentials is None:
         scenario = with_new_credentials(scenario, out / "credentials.json")
     if scenario.mode == "engine":
+        if scenario.net.mode == "real":
+            raise GridswarmError("--net real needs agent processes: use --mode lockstep or realtime")
         from gridswarm.coordinator.engine import run_engine
 
         (out / "scenario.toml").write_text(scenario.text)
         return run_engine(scenario, out)
-    swarm = Swarm(scenario, out)
-    try:
-        swarm.start()
-        swarm.supervise(timeout_s)
-    finally:
-        swarm.stop()
+    net: contextlib.AbstractContextManager[RealNetwork | None] = contextlib.nullcontext()
+    if scenario.net.mode == "real":
+        from gridswarm.coordinator.netplan import real_network
+
+        net = real_network(scenario, out)  # torn down on every exit, SIGINT included
+    with net as network:
+        swarm = Swarm(scenario, out, network)
+        try:
+            swarm.start()
+            swarm.supervise(timeout_s)
+        finally:
+            swarm.stop()
     summary = merge_recorder_report(out)
     summary["processes"] = {c.name: c.proc.pid for c in swarm.children}
+    if network is not None:
+        summary["net"] = network.report  # plan, IP drops and TCP retransmissions per namespace, relay holds
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary

@@ -47,12 +47,15 @@ def run(
     out: OutOpt = None,
     set_: SetOpt = None,
     timeout: Annotated[float, typer.Option(help="fail a run that has not ended after this many wall seconds")] = 600,
+    net: Annotated[str | None, typer.Option(help="none | emulated | real (default: the scenario's net.mode)")] = None,
 ) -> None:
     """Run a scenario: every agent as its own OS process (or in-process with --mode engine)."""
     from gridswarm.coordinator.launcher import launch, merge_recorder_report, resolve
     from gridswarm.coordinator.report import print_summary
     from gridswarm.envconfig import out_dir, scenario_args
 
+    if net is not None:
+        set_ = [*(set_ or []), f"net.mode={net}"]
     try:
         out = out_dir(out, Path("gridswarm-run"))
         path, overrides = scenario_args(scenario, set_)

@@ -129,13 +129,16 @@ class LinkRule(Strict):
     duplicate: float = Field(0.0, ge=0, le=1)
     down: list[tuple[float, float]] = Field(default_factory=list, description="link-down windows [t0, t1), s")
     corrupt: Corruption | None = None
+    rate_bps: float | None = Field(None, gt=0, description="bandwidth cap, bit/s (real network only: tbf)")
 
     def jitter_bound(self) -> float:
         return {"none": 0.0, "uniform": 1.0, "exponential": 5.0, "normal": 4.0}[self.jitter] * self.jitter_s
 
 
 class NetConfig(Strict):
-    mode: Literal["none", "emulated"] = "none"
+    mode: Literal["none", "emulated", "real"] = Field(
+        "none", description="emulated: in the bus layer, seeded; real: Linux namespaces, nftables loss, a delaying "
+        "relay (gridswarm.coordinator.netplan)")
     seed: int | None = Field(None, ge=0, description="default: run.seed")
     links: list[LinkRule] = Field(default_factory=list)
 

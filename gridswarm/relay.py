@@ -100,7 +100,7 @@ async def _read(reader: asyncio.StreamReader) -> bytes:
     try:
         return await reader.read(CHUNK)
     except OSError:
-        return b""  # a reset peer ends this direction like an EOF; the writer side then closes
+        return b""  # a reset peer ends this direction like an EOF
 
 
 async def _pump(reader: asyncio.StreamReader, writer: asyncio.StreamWriter, sample, stats: DirectionStats,
@@ -142,6 +142,8 @@ async def _pump(reader: asyncio.StreamReader, writer: asyncio.StreamWriter, samp
             stats.holds.observe(stats.chunks, 1e3 * (loop.time() - arrival))
         if writer.can_write_eof():
             writer.write_eof()  # half-close travels on, after the last held byte
+    except OSError:
+        pass  # the destination is gone: this direction ends; the other still delivers what it holds
     finally:
         reading.cancel()
 
@@ -203,11 +205,14 @@ class Relay:
             _nodelay(down_w)
             _nodelay(up_w)
             rng_up, rng_down = (np.random.default_rng([link.seed, n, d]) for d in (0, 1))
-            async with asyncio.TaskGroup() as tg:  # a failing direction cancels the other
-                tg.create_task(_pump(down_r, up_w, link.up.sampler(rng_up), st.up, link.max_queued))
-                tg.create_task(_pump(up_r, down_w, link.down.sampler(rng_down), st.down, link.max_queued))
-        except* OSError:
-            pass  # a peer went away: close both sides, as a middlebox would
+            # Each direction ends on its own: bytes in flight towards a live peer arrive even after the other
+            # peer has gone (as over one long TCP path, where its FIN travels behind its last data).
+            await asyncio.gather(
+                _pump(down_r, up_w, link.up.sampler(rng_up), st.up, link.max_queued),
+                _pump(up_r, down_w, link.down.sampler(rng_down), st.down, link.max_queued),
+            )
+        except OSError:
+            pass  # upstream refused: the accepted side is closed below
         finally:
             for w in (down_w, up_w):
                 if w is not None:
