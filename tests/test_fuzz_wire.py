@@ -1,4 +1,4 @@
-"""The wire decoder fuzzed (4 × 2 500 generated cases): random bytes, truncated and mutated msgpack, deep
+"""The wire decoder fuzzed (10 000 generated cases in all): random bytes, truncated and mutated msgpack, deep
 nesting, huge arrays, wrong types, NaN/inf, extreme values. Whatever arrives, `decode` returns an `Envelope` or
 raises `Rejected` — nothing else."""
 
@@ -16,7 +16,8 @@ from gridswarm.neighbours import NeighbourTable
 from gridswarm.wire import Envelope, Rejected, decode, encode
 
 pytestmark = pytest.mark.timeout(300)
-CASES = settings(max_examples=2500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def cases(n: int) -> settings:
+    return settings(max_examples=n, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 scalars = st.one_of(
     st.none(), st.booleans(), st.integers(min_value=-(2**64), max_value=2**64 - 1),
@@ -36,13 +37,13 @@ def _decode_or_reject(payload: bytes) -> Envelope | None:
     return env
 
 
-@CASES
+@cases(4000)
 @given(st.binary(max_size=300))
 def test_random_bytes(payload: bytes) -> None:
     _decode_or_reject(payload)
 
 
-@CASES
+@cases(3000)
 @given(st.integers(min_value=0, max_value=80), st.binary(min_size=1, max_size=8), st.integers(0, 80))
 def test_truncated_and_mutated_envelopes(cut: int, junk: bytes, at: int) -> None:
     raw = msgpack.packb(GOOD)
@@ -50,7 +51,7 @@ def test_truncated_and_mutated_envelopes(cut: int, junk: bytes, at: int) -> None
     _decode_or_reject(raw[:at] + junk + raw[at + len(junk) :])
 
 
-@CASES
+@cases(1000)  # each case builds a nested structure: the slowest strategy
 @given(st.dictionaries(st.sampled_from(["v", "type", "src", "seq", "t_sim", "t_pub", "body"]), values, max_size=7),
        st.dictionaries(st.sampled_from(["phase", "omega", "x"]), values, max_size=3))
 def test_wrong_types_and_extreme_values(envelope: dict, body: dict) -> None:
@@ -76,7 +77,7 @@ def test_deep_nesting_and_huge_arrays_are_rejected_cheaply() -> None:
             decode(envelope + body)
 
 
-@settings(max_examples=2500, deadline=None)
+@cases(2000)
 @given(st.binary(max_size=200), st.sampled_from(["gs/r/kuramoto/2/state", "gs/r/kuramoto/99/state", "nonsense"]))
 def test_the_neighbour_table_never_raises(payload: bytes, key: str) -> None:
     table = NeighbourTable(["kuramoto/1", "kuramoto/2"], [1], ["phase"], STATE.name, "state")
