@@ -80,6 +80,7 @@ class NeighbourTable:
         self._forgotten: set[int] = set()
         self._sources: dict[str, str] = {}  # key expression → source agent
         self._cond = threading.Condition()
+        self._waiting = 0  # agent-loop threads inside inputs_at: only then is a notify worth its cost
         self._u = {f: np.zeros((1, n_all)) for f in self.fields}
         self._heard = np.zeros(n_all, dtype=bool)
 
@@ -92,31 +93,35 @@ class NeighbourTable:
             source = parts[1] if parts else key_expr
             if len(self._sources) < 4 * len(self.ids) + 64:  # bounded: a flood of odd keys cannot grow it
                 self._sources[key_expr] = source
-        with self._cond:
+        # decoding is pure: done outside the lock, so the agent loop is never held up by it
+        try:
             if source not in self.column:
-                self.drops.count(source, Drop.UNKNOWN_SOURCE, key_expr)
-                return
-            try:
-                if self.credentials is not None and not self.credentials.verify(source, payload, mac):
-                    raise Rejected(Drop.BAD_MAC, "missing or wrong MAC")
-                env = decode(payload, self.max_bytes)
-                if self.credentials is not None and env.seq + REPLAY_WINDOW < self._newest(source):
-                    raise Rejected(Drop.REPLAY, f"seq {env.seq}")
-                if env.src != source:
-                    raise Rejected(Drop.SRC_MISMATCH, f"src {env.src!r} on {source}'s key")
-                if env.type == self.expected_type:
-                    entries = [(source, tuple(float(env.body[f]) for f in self.fields))]
-                elif env.type == self.batch_type and source in self.batches:
-                    entries = unbatch(env.body, self.fields, self.batches[source])
-                else:
-                    raise Rejected(Drop.UNKNOWN_TYPE, f"{env.type} on a {self.expected_type} channel")
-            except Rejected as exc:
+                raise Rejected(Drop.UNKNOWN_SOURCE, key_expr)
+            if self.credentials is not None and not self.credentials.verify(source, payload, mac):
+                raise Rejected(Drop.BAD_MAC, "missing or wrong MAC")
+            env = decode(payload, self.max_bytes)
+            if env.src != source:
+                raise Rejected(Drop.SRC_MISMATCH, f"src {env.src!r} on {source}'s key")
+            if env.type == self.expected_type:
+                body = env.body
+                entries = [(source, tuple([float(body[f]) for f in self.fields]))]
+            elif env.type == self.batch_type and source in self.batches:
+                entries = unbatch(env.body, self.fields, self.batches[source])
+            else:
+                raise Rejected(Drop.UNKNOWN_TYPE, f"{env.type} on a {self.expected_type} channel")
+        except Rejected as exc:
+            with self._cond:
                 self.drops.count(source, exc.reason, exc.detail)
+            return
+        with self._cond:
+            if self.credentials is not None and env.seq + REPLAY_WINDOW < self._newest(source):
+                self.drops.count(source, Drop.REPLAY, f"seq {env.seq}")
                 return
             for agent, values in entries:
                 if agent in self.neighbour_ids:  # others are legitimate, just not listened to
                     self._store(self.column[agent], env.seq, env.t_sim, env.t_pub, values, recv_ns)
-            self._cond.notify_all()
+            if self._waiting:
+                self._cond.notify_all()
 
     def _newest(self, agent: str) -> int:
         return self._latest.get(self.column[agent], (-1,))[0]
@@ -215,7 +220,11 @@ class NeighbourTable:
                 left = deadline - time.monotonic()
                 if left <= 0:
                     raise StepTimeoutError(seq, [self.ids[j] for j in missing], timeout_s)
-                self._cond.wait(left)
+                self._waiting += 1
+                try:
+                    self._cond.wait(left)
+                finally:
+                    self._waiting -= 1
             if self.impair is None:
                 return self._fill({j: self._by_seq[j][seq] for j in self.neighbours})
             oldest = seq - self.impair.history_steps()
