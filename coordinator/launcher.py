@@ -88,10 +88,12 @@ def _command(*args: str) -> list[str]:
 class Swarm:
     """The children of one distributed run."""
 
-    def __init__(self, scenario: Scenario, out: Path, net: RealNetwork | None = None) -> None:
+    def __init__(self, scenario: Scenario, out: Path, net: RealNetwork | None = None,
+                 view: list[str] | None = None) -> None:
         self.scenario = scenario
         self.out = out
         self.net = net  # --net real: every child runs in its network namespace
+        self.view = view  # `gridswarm view` sink arguments (--spawn, --save FILE …); None: no live viewer
         self.children: list[Child] = []
         (out / "logs").mkdir(parents=True, exist_ok=True)
         self.scenario_file = out / "scenario.toml"
@@ -118,6 +120,11 @@ class Swarm:
             router = self.spawn("router", "router", "--scenario", scen)
             probe = self.net.probe if self.net is not None else None  # the router listens inside the hub namespace
             _wait_listening(router, sc.bus.rendezvous, sc.timing.join_timeout_s, probe)  # clients fail without it
+        if self.view is not None:  # first, so it hears step 0; no participant: the run never waits for it
+            ready = self.out / "viewer.ready"
+            ready.unlink(missing_ok=True)  # left by an earlier run into the same folder
+            viewer = self.spawn("viewer", "view", "--scenario", scen, "--ready-file", str(ready), *self.view)
+            _wait_file(viewer, ready, sc.timing.join_timeout_s)
         self.spawn("coordinator", "coordinator", "--scenario", scen, "--out", str(self.out))
         if sc.record.enabled:
             self.spawn("recorder", "record", "--scenario", scen, "--out", str(self.out))
@@ -136,7 +143,7 @@ class Swarm:
         ``faults.on_agent_lost = "continue"`` a failed agent is left behind, and once the coordinator and the
         recorder are done, agents that do not exit (a frozen one) are stopped by `stop`."""
         deadline = time.monotonic() + timeout_s
-        waited = [c for c in self.children if c.name != "router"]
+        waited = [c for c in self.children if c.name not in ("router", "viewer")]  # a viewer never fails a run
         tolerate = self.scenario.faults.on_agent_lost == "continue"
         core = [c for c in waited if c.name in ("coordinator", "recorder")]
         core_done_at: float | None = None
@@ -163,11 +170,19 @@ class Swarm:
                 raise RunAborted(f"the run did not end within {timeout_s:g} s")
             time.sleep(0.05)
 
+    def finish_viewer(self) -> None:
+        """A viewer ends by itself once it has seen the run's end; it gets the end timeout to do so."""
+        for c in self.children:
+            if c.name == "viewer":
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    c.proc.wait(timeout=self.scenario.timing.end_timeout_s)
+
     def stop(self) -> None:
-        """SIGINT to agents and coordinator, then the recorder, then the router; SIGKILL whatever lingers."""
+        """SIGINT to agents and coordinator, then the recorder, the viewer, the router; SIGKILL whatever lingers."""
         order = [
-            [c for c in self.children if c.name not in ("recorder", "router")],
+            [c for c in self.children if c.name not in ("recorder", "router", "viewer")],
             [c for c in self.children if c.name == "recorder"],
+            [c for c in self.children if c.name == "viewer"],
             [c for c in self.children if c.name == "router"],
         ]
         for group in order:
@@ -181,6 +196,17 @@ class Swarm:
             _wait_all(alive, GRACE_S)
         for c in self.children:
             c.log.close()
+
+
+def _wait_file(child: Child, path: Path, timeout_s: float) -> None:
+    """Until ``child`` has written ``path`` (it is ready)."""
+    deadline = time.monotonic() + timeout_s
+    while not path.exists():
+        if child.proc.poll() is not None:
+            raise ProcessFailedError(child.name, child.proc.returncode, child.tail())
+        if time.monotonic() > deadline:
+            raise RunAborted(f"{child.name} was not ready within {timeout_s:g} s")
+        time.sleep(0.05)
 
 
 def _wait_listening(
@@ -239,8 +265,12 @@ def merge_recorder_report(out: Path) -> dict[str, Any]:
     return summary
 
 
-def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0) -> dict[str, Any]:
-    """Run a resolved scenario in its mode; returns the summary (also in ``out/summary.json``)."""
+def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0, view: list[str] | None = None) -> dict[str, Any]:
+    """Run a resolved scenario in its mode; returns the summary (also in ``out/summary.json``).
+
+    ``view``: `gridswarm view` sink arguments (``--spawn``, ``--save FILE`` …) to watch the run live. An engine
+    run has no bus to watch, so its recording is replayed into the same sinks once it is written.
+    """
     out.mkdir(parents=True, exist_ok=True)
     if scenario.security.hmac and scenario.security.credentials is None:
         scenario = with_new_credentials(scenario, out / "credentials.json")
@@ -250,17 +280,21 @@ def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0) -> dict[str,
         from gridswarm.coordinator.engine import run_engine
 
         (out / "scenario.toml").write_text(scenario.text)
-        return run_engine(scenario, out)
+        summary = run_engine(scenario, out)
+        if view is not None:
+            subprocess.run(_command("replay", str(out / "run.mcap"), *view), check=False)
+        return summary
     net: contextlib.AbstractContextManager[RealNetwork | None] = contextlib.nullcontext()
     if scenario.net.mode == "real":
         from gridswarm.coordinator.netplan import real_network
 
         net = real_network(scenario, out)  # torn down on every exit, SIGINT included
     with net as network:
-        swarm = Swarm(scenario, out, network)
+        swarm = Swarm(scenario, out, network, view)
         try:
             swarm.start()
             swarm.supervise(timeout_s)
+            swarm.finish_viewer()
         finally:
             swarm.stop()
     summary = merge_recorder_report(out)

@@ -48,6 +48,8 @@ def run(
     set_: SetOpt = None,
     timeout: Annotated[float, typer.Option(help="fail a run that has not ended after this many wall seconds")] = 600,
     net: Annotated[str | None, typer.Option(help="none | emulated | real (default: the scenario's net.mode)")] = None,
+    view: Annotated[bool, typer.Option("--view", help="watch the run live in the Rerun viewer (spawned)")] = False,
+    save_rrd: Annotated[bool, typer.Option("--save-rrd", help="save the live view as OUT/run.rrd")] = False,
 ) -> None:
     """Run a scenario: every agent as its own OS process (or in-process with --mode engine)."""
     from gridswarm.coordinator.launcher import launch, merge_recorder_report, resolve
@@ -60,7 +62,8 @@ def run(
         out = out_dir(out, Path("gridswarm-run"))
         path, overrides = scenario_args(scenario, set_)
         resolved = resolve(path, mode, overrides)  # type: ignore[arg-type]
-        summary = launch(resolved, out, timeout)
+        sinks = (["--spawn"] if view else []) + (["--save", str(out / "run.rrd")] if save_rrd else [])
+        summary = launch(resolved, out, timeout, view=sinks or None)
     except KeyboardInterrupt:
         with contextlib.suppress(GridswarmError):
             merge_recorder_report(out or Path("gridswarm-run"))
