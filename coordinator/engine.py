@@ -34,14 +34,17 @@ def neighbour_inputs(fam: Family, published: Published) -> dict[str, dict[str, n
     return {ch: {f: published[ch][f][None, :] for f in fields} for ch, fields in fam.coupled.items()}
 
 
-def simulate(scenario: Scenario, on_step: StepHook | None = None) -> tuple[Population, np.ndarray]:
-    """Run the scenario; returns the population and the state trajectory (steps+1, N, …)."""
+def simulate(
+    scenario: Scenario, on_step: StepHook | None = None, keep: bool = True
+) -> tuple[Population, np.ndarray]:
+    """Run the scenario; returns the population and the state trajectory (steps+1, N, …) — or, with
+    ``keep=False`` (large N × long runs), only the initial and the final state (2, N, …)."""
     fam = family(scenario.run.family)
     pop = fam.population(scenario)
     utility = fam.utility(scenario, pop)
     dt, steps = scenario.run.dt, scenario.run.steps
     x = pop.x0.copy()
-    traj = np.empty((steps + 1, *x.shape))
+    traj = np.empty((steps + 1 if keep else 2, *x.shape))
     traj[0] = x
     published = fam.fields(x, pop.params)
     impair = impairment(scenario, fam, pop)
@@ -64,7 +67,7 @@ def simulate(scenario: Scenario, on_step: StepHook | None = None) -> tuple[Popul
         else:
             u, mask = neighbour_inputs(fam, published), pop.listens
         x = fam.step(x, u, mask, refs, pop.params, (k - 1) * dt, dt)
-        traj[k] = x
+        traj[k if keep else 1] = x
         published = fam.fields(x, pop.params)
         if on_step:
             on_step(k, published)
@@ -78,7 +81,7 @@ def run_engine(scenario: Scenario, out: Path) -> dict[str, Any]:
     pop = fam.population(scenario)
     run, dt = scenario.run.name, scenario.run.dt
     keys = {ch: [key(run, a, ch) for a in pop.ids] for ch in fam.channels}
-    degree = sum(a.sum(axis=1) for a in pop.listens.values())
+    degree = sum((a.sum(axis=1) for a in pop.listens.values()), np.zeros(pop.n, dtype=int))
     rec_conf = scenario.record
     t0 = time.perf_counter()
     with McapRecorder(

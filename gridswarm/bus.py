@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import json
 import socket
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Literal
@@ -77,7 +78,10 @@ def open_session(bus: BusConfig, role: Role = "member") -> Iterator[zenoh.Sessio
     try:
         yield session
     finally:
-        session.close()
+        try:
+            session.close()
+        except zenoh.ZError as exc:  # a session with thousands of declarations can time out closing
+            print(f"warning: the Zenoh session did not close cleanly: {exc}", file=sys.stderr)
 
 
 def free_tcp_endpoint(host: str = "127.0.0.1") -> str:

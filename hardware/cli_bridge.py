@@ -1,0 +1,72 @@
+"""``gridswarm bridge arduino``: the LED board (a real Uno or the firmware in simavr) as agents of a run.
+
+    gridswarm bridge arduino --scenario run/scenario.toml --port /dev/ttyACM0      # join a swarm run
+    gridswarm bridge arduino --simavr --monitor --duration 10                     # just watch the board
+
+Heavy imports stay inside the command: every agent process starts through this CLI.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+bridge_app = typer.Typer(help="Bridge hardware onto the bus: its devices become agents of a run.",
+                         no_args_is_help=True)
+
+
+@bridge_app.command()
+def arduino(
+    scenario: Annotated[Path | None, typer.Option("--scenario", "-s", help="scenario TOML of the run to join",
+                                                  exists=True, dir_okay=False)] = None,
+    port: Annotated[str | None, typer.Option(help="serial port of the board, e.g. /dev/ttyACM0")] = None,
+    simavr: Annotated[bool, typer.Option("--simavr", help="run the firmware in simavr and use its pty")] = False,
+    trace: Annotated[Path | None, typer.Option(help="with --simavr: write the LED pin trace here")] = None,
+    id_: Annotated[list[str] | None, typer.Option("--id", help="agent id per LED, in LED order (4; default "
+                                                  "the family's first four, tcl/1 … tcl/4)")] = None,
+    board_second: Annotated[float, typer.Option(help="simulated seconds one board second stands for")] = 3600.0,
+    monitor: Annotated[bool, typer.Option("--monitor", help="no swarm: print the board's reports")] = False,
+    duration: Annotated[float, typer.Option(help="--monitor: wall seconds to watch")] = 10.0,
+    set_: Annotated[list[str] | None, typer.Option("--set", help="scenario override dotted.key=value")] = None,
+) -> None:
+    """Each LED of the board appears as a TCL agent with its own key and liveliness; references go down."""
+    from gridswarm.errors import GridswarmError
+    from gridswarm.hardware.board import Board
+    from gridswarm.hardware.bridge import monitor as watch
+    from gridswarm.hardware.bridge import run_bridge
+    from gridswarm.hardware.simavr import SimBoard
+
+    if (port is None) == (not simavr):
+        typer.echo("error: give exactly one of --port PATH or --simavr", err=True)
+        raise typer.Exit(2)
+    if scenario is None and not monitor:
+        typer.echo("error: give --scenario (to join a run) or --monitor", err=True)
+        raise typer.Exit(2)
+    try:
+        with contextlib.ExitStack() as stack:
+            if simavr:
+                port = stack.enter_context(SimBoard(trace=trace)).pty
+            board = stack.enter_context(Board(port))
+            if monitor:
+                result = watch(board, duration)
+            else:
+                from gridswarm.config import load_scenario
+                from gridswarm.family import family
+
+                sc = load_scenario(scenario, set_)
+                ids = id_ or list(family(sc.run.family).population(sc).ids[:4])
+                result = run_bridge(sc, board, ids, board_second)
+    except GridswarmError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(1) from None
+    except KeyboardInterrupt:
+        raise typer.Exit(130) from None
+    typer.echo(json.dumps(result))
+
+
+def register(app: typer.Typer) -> None:
+    app.add_typer(bridge_app, name="bridge")
