@@ -80,11 +80,12 @@ def demo(
     mode: Annotated[str, typer.Option(help="engine | lockstep | realtime")] = "lockstep",
     set_: SetOpt = None,
 ) -> None:
-    """The main job on its embedded default: a multi-process swarm on loopback (Zenoh peer mode, no router)."""
+    """The main job on its embedded default: eight TCL agents following the utility's demand (thesis ch. 3), each its
+    own process, Zenoh peer mode on loopback (no router)."""
     from gridswarm import scenarios
     from gridswarm.envconfig import out_dir
 
-    run(scenarios.path("demo"), mode=mode, out=out_dir(out, Path("gridswarm-demo")), set_=set_, timeout=300)
+    run(scenarios.path("ch3_load_following"), mode=mode, out=out_dir(out, Path("gridswarm-demo")), set_=set_, timeout=300)
 
 
 @app.command()

@@ -85,7 +85,7 @@ def test_demo_on_its_embedded_default(tmp_path: Path) -> None:
     assert len(pids) >= 4 and all(a["host"] for a in s["agents"])
     sources = {m.envelope.src for m in iter_messages(out / "run.mcap") if m.envelope}
     assert {a["id"] for a in s["agents"]} <= sources
-    assert "kuramoto/1" in proc.stdout and "recorded" in proc.stdout
+    assert s["family"] == "tcl" and "tcl/1" in proc.stdout and "recorded" in proc.stdout
 
 
 @pytest.mark.parametrize("batch", [False, True])
