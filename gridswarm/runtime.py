@@ -219,6 +219,17 @@ class Agent:
             self.steps_done = k
             clock.done()
 
+    def run_to_end(self) -> list[dict[str, Any]]:
+        """Join, wait for the run, step it, and report — "failed" too, before re-raising what stopped it."""
+        self.join()
+        self.wait_for_run()
+        try:
+            self.loop()
+        except BaseException:
+            self.report("failed")
+            raise
+        return self.report("done")
+
     def report(self, state: str) -> list[dict[str, Any]]:
         """Publish the last link report and each agent's closing status; returns the status bodies."""
         t_end = self.steps_done * self.scenario.run.dt
@@ -244,11 +255,4 @@ def run_agent(scenario: Scenario, agent_ids: Sequence[str]) -> list[dict[str, An
     from gridswarm.bus import open_session
 
     with open_session(scenario.bus) as session, Agent(session, scenario, agent_ids) as agent:
-        agent.join()
-        agent.wait_for_run()
-        try:
-            agent.loop()
-        except BaseException:
-            agent.report("failed")
-            raise
-        return agent.report("done")
+        return agent.run_to_end()

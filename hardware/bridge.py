@@ -194,14 +194,7 @@ def run_bridge(scenario: Scenario, board: Board, ids: Sequence[str],
         raise GridswarmError(f"no report from the board on {board.link.port} within "
                              f"{scenario.timing.join_timeout_s:g} s ({board.link.last_error or 'port open, silent'})")
     with open_session(scenario.bus) as session, BoardAgent(session, scenario, ids, board, sim_per_board_s) as agent:
-        agent.join()
-        agent.wait_for_run()
-        try:
-            agent.loop()
-        except BaseException:
-            agent.report("failed")
-            raise
-        statuses = agent.report("done")
+        statuses = agent.run_to_end()
         return {"board": board.stats(), "stale_steps": agent.stale_steps, "agents": statuses}
 
 

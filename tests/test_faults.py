@@ -3,24 +3,16 @@
 from __future__ import annotations
 
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import psutil
 import pytest
 from conftest import processes_mentioning, summary
+from test_launcher import _start as _run
 from test_launcher import _stepping, _wait_for_agents
 
 pytestmark = pytest.mark.timeout(120)
-
-
-def _run(out: Path, scenario: Path, *sets: str) -> subprocess.Popen[str]:
-    args = [sys.executable, "-m", "gridswarm.cli", "run", str(scenario), "--out", str(out)]
-    for s in sets:
-        args += ["--set", s]
-    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def _victim(agents: list[psutil.Process], agent: str) -> psutil.Process:
