@@ -85,7 +85,8 @@ def demo(
     from gridswarm import scenarios
     from gridswarm.envconfig import out_dir
 
-    run(scenarios.path("ch3_load_following"), mode=mode, out=out_dir(out, Path("gridswarm-demo")), set_=set_, timeout=300)
+    demo_out = out_dir(out, Path("gridswarm-demo"))
+    run(scenarios.path("ch3_load_following"), mode=mode, out=demo_out, set_=set_, timeout=300)
 
 
 @app.command()
