@@ -19,6 +19,7 @@ neighbour stands still. Each agent therefore extrapolates its neighbours with th
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -53,21 +54,11 @@ def rk4_step(
     """One classical RK4 step of rows ``x`` (..., n, 2) = (δ, δ̇); neighbours extrapolated from the previous
     step by their rates (first-order hold). ``weight`` is 0 where a row does not hear j. δ comes back in [0, 2π)."""
     d, v = x[..., 0], x[..., 1]
-    half = 0.5 * dt
 
     def acc(dd: Array, vv: Array, s: float) -> Array:
         return acceleration(dd, vv, nb_delta + s * nb_rate, weight, lag, omega, damping, inertia)
 
-    a1 = acc(d, v, 0.0)
-    d2, v2 = d + half * v, v + half * a1
-    a2 = acc(d2, v2, half)
-    d3, v3 = d + half * v2, v + half * a2
-    a3 = acc(d3, v3, half)
-    d4, v4 = d + dt * v3, v + dt * a3
-    a4 = acc(d4, v4, dt)
-    d_next = d + (dt / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4)
-    v_next = v + (dt / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-    return np.stack([np.mod(d_next, TWO_PI), v_next], axis=-1)
+    return rk4_second_order(d, v, acc, dt)
 
 
 def simulate_rows(
@@ -105,17 +96,7 @@ def mean_field_step(
         pull -= c_self * np.sin(held - dd)
         return (omega - damping * vv + pull) / inertia
 
-    half = 0.5 * dt
-    a1 = acc(d0, v0, 0.0)
-    d2, v2 = d0 + half * v0, v0 + half * a1
-    a2 = acc(d2, v2, half)
-    d3, v3 = d0 + half * v2, v0 + half * a2
-    a3 = acc(d3, v3, half)
-    d4, v4 = d0 + dt * v3, v0 + dt * a3
-    a4 = acc(d4, v4, dt)
-    d_next = d0 + (dt / 6.0) * (v0 + 2.0 * v2 + 2.0 * v3 + v4)
-    v_next = v0 + (dt / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-    return np.stack([np.mod(d_next, TWO_PI), v_next], axis=-1)
+    return rk4_second_order(d0, v0, acc, dt)
 
 
 def order_parameter(delta: Array, axis: int = -1) -> Array:
@@ -133,3 +114,18 @@ def area_order(delta: Array, areas: Array) -> tuple[Array, Array]:
     labels = np.unique(areas)
     z = np.stack([np.exp(1j * delta[..., areas == a]).mean(axis=-1) for a in labels], axis=-1)
     return np.abs(z), np.angle(z)
+
+
+def rk4_second_order(d: Array, v: Array, acc: Callable[[Array, Array, float], Array], dt: float) -> Array:
+    """One classical RK4 step of δ̇ = v, v̇ = acc(δ, v, s) (s: time into the step); δ wrapped to [0, 2π)."""
+    half = 0.5 * dt
+    a1 = acc(d, v, 0.0)
+    d2, v2 = d + half * v, v + half * a1
+    a2 = acc(d2, v2, half)
+    d3, v3 = d + half * v2, v + half * a2
+    a3 = acc(d3, v3, half)
+    d4, v4 = d + dt * v3, v + dt * a3
+    a4 = acc(d4, v4, dt)
+    d_next = d + (dt / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4)
+    v_next = v + (dt / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+    return np.stack([np.mod(d_next, TWO_PI), v_next], axis=-1)
