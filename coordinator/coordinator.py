@@ -25,7 +25,7 @@ from gridswarm.errors import MissingAgentsError, RunAborted, StepTimeoutError
 from gridswarm.family import family
 from gridswarm.names import COORDINATOR, coord_key, family_keys, split_key
 from gridswarm.participants import Membership, Presence, expected_participants
-from gridswarm.security import credentials_of, mac_of
+from gridswarm.security import credentials_of, mac_of, transport_login
 from gridswarm.shards import BATCH_SUFFIX, batch_type, shard_index, unbatch
 from gridswarm.timeline import refs_at, step_refs
 from gridswarm.wire import Drop, DropCounter, Rejected, decode, encode
@@ -337,7 +337,7 @@ def run_coordinator(scenario: Scenario, out: Path | None) -> dict[str, Any]:
 
     role = "rendezvous" if scenario.bus.mode == "peer" else "member"
     with (
-        open_session(scenario.bus, role) as session,
+        open_session(scenario.bus, role, login=transport_login(scenario, COORDINATOR)) as session,
         ClaimServer.for_scenario(session, scenario),  # replicas started as <family>/auto get their ids here
         Coordinator(session, scenario) as coord,
     ):

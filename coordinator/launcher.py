@@ -62,8 +62,9 @@ def resolve(path: str | Path, mode: Mode | None, overrides: list[str] | None) ->
     if mode is not None:
         apply_override(data, f"run.mode={mode}")
     apply_override(data, f"run.name={new_run_id(base.run.name)}")
-    if data["net"]["mode"] == "real":
-        data["bus"]["mode"] = "client"  # a real network is a router star: one TCP uplink per agent process
+    if data["net"]["mode"] == "real" or data["security"]["transport"] == "usrpwd":
+        # a router star: one TCP uplink per agent process, and one gate that checks logins and access
+        data["bus"]["mode"] = "client"
     chose_endpoint = any(o.startswith("bus.rendezvous") for o in overrides or [])
     if base.bus.rendezvous == BusConfig().rendezvous and not chose_endpoint:
         data["bus"]["rendezvous"] = free_tcp_endpoint()  # several runs may share a machine
@@ -272,7 +273,8 @@ def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0, view: list[s
     run has no bus to watch, so its recording is replayed into the same sinks once it is written.
     """
     out.mkdir(parents=True, exist_ok=True)
-    if scenario.security.hmac and scenario.security.credentials is None:
+    secured = scenario.security.hmac or scenario.security.transport != "none"
+    if secured and scenario.security.credentials is None:
         scenario = with_new_credentials(scenario, out / "credentials.json")
     if scenario.mode == "engine":
         if scenario.net.mode == "real":

@@ -25,6 +25,7 @@ from gridswarm.coordinator.metadata import run_metadata, scenario_attachment
 from gridswarm.coordinator.recorder import McapRecorder
 from gridswarm.names import RECORDER, run_keys
 from gridswarm.participants import Membership, expected_participants
+from gridswarm.security import transport_login
 from gridswarm.wire import Rejected, decode
 
 
@@ -117,7 +118,7 @@ def run_recorder(scenario: Scenario, out: Path) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     rec_conf = scenario.record
     with (
-        open_session(scenario.bus) as session,
+        open_session(scenario.bus, login=transport_login(scenario, RECORDER)) as session,
         McapRecorder(
             out / "run.mcap", chunk_bytes=rec_conf.chunk_bytes, flush_s=rec_conf.flush_s,
             metadata=run_metadata(scenario), attachments=[scenario_attachment(scenario)],

@@ -12,12 +12,14 @@ from gridswarm.bus import open_session
 from gridswarm.config import BusConfig
 
 
-def run_router(bus: BusConfig, ready: threading.Event | None = None) -> None:
-    """Serve until SIGINT or SIGTERM."""
+def run_router(
+    bus: BusConfig, ready: threading.Event | None = None, guard: tuple[dict, dict] | None = None
+) -> None:
+    """Serve until SIGINT or SIGTERM; ``guard`` = (usrpwd, access_control) for an authenticated run."""
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    with open_session(bus, role="router") as session:
+    with open_session(bus, role="router", guard=guard) as session:
         print(f"router {session.zid()} listening on {', '.join(bus.listen or [bus.rendezvous])}", flush=True)
         if ready is not None:
             ready.set()

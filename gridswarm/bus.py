@@ -28,7 +28,9 @@ class BusError(GridswarmError):
     pass
 
 
-def zenoh_config(bus: BusConfig, role: Role) -> zenoh.Config:
+def zenoh_config(
+    bus: BusConfig, role: Role, login: tuple[str, str] | None = None, guard: tuple[dict, dict] | None = None
+) -> zenoh.Config:
     """Zenoh config for one participant. ``rendezvous`` listens on the rendezvous endpoint (the coordinator in
     peer mode); ``router`` is `gridswarm router`; ``member`` is everyone else."""
     if bus.json5:
@@ -60,6 +62,10 @@ def zenoh_config(bus: BusConfig, role: Role) -> zenoh.Config:
     if mode != "router":
         # Members must keep retrying the rendezvous while it comes up.
         settings["connect/exit_on_failure"] = False
+    if login is not None:  # this session's transport identity
+        settings["transport/auth/usrpwd"] = {"user": login[0], "password": login[1]}
+    if guard is not None:  # the router: who may log in, and what each may do
+        settings["transport/auth/usrpwd"], settings["access_control"] = guard
     for key_path, value in settings.items():
         if mode == "client" and key_path == "listen/endpoints":
             continue
@@ -68,11 +74,13 @@ def zenoh_config(bus: BusConfig, role: Role) -> zenoh.Config:
 
 
 @contextlib.contextmanager
-def open_session(bus: BusConfig, role: Role = "member") -> Iterator[zenoh.Session]:
+def open_session(
+    bus: BusConfig, role: Role = "member", login: tuple[str, str] | None = None, guard: tuple[dict, dict] | None = None
+) -> Iterator[zenoh.Session]:
     """A session that is closed however the block ends. Undeclare callback subscribers before leaving the
     block (an `Agent`/`Coordinator` does): zenoh-python can hang at interpreter exit otherwise."""
     try:
-        session = zenoh.open(zenoh_config(bus, role))
+        session = zenoh.open(zenoh_config(bus, role, login, guard))
     except zenoh.ZError as exc:
         raise BusError(f"cannot open a Zenoh session ({role}, {bus.mode} mode): {exc}") from None
     try:

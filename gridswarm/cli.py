@@ -156,11 +156,17 @@ def router(
     from gridswarm.config import BusConfig, load_scenario
     from gridswarm.coordinator.router import run_router
 
-    bus = load_scenario(scenario, set_).bus if scenario else BusConfig()
+    sc = load_scenario(scenario, set_) if scenario else None
+    bus = sc.bus if sc else BusConfig()
     if listen:
         bus = bus.model_copy(update={"listen": listen})
     try:
-        run_router(bus)
+        guard = None
+        if sc is not None and sc.security.transport == "usrpwd":
+            from gridswarm.security import router_auth
+
+            guard = router_auth(sc)  # the run's logins and its access control
+        run_router(bus, guard=guard)
     except GridswarmError as exc:
         _fail(exc)
 

@@ -67,6 +67,9 @@ class RecordConfig(Strict):
 class SecurityConfig(Strict):
     hmac: bool = Field(False, description="sign every message with its sender's key; reject what fails")
     credentials: str | None = Field(None, description="credentials file; the launcher writes one per run")
+    transport: Literal["none", "usrpwd"] = Field(
+        "none", description="usrpwd: every session logs in to the run's router, whose ACL lets each participant "
+        "put only on its own keys")
 
 
 class FaultConfig(Strict):

@@ -31,7 +31,7 @@ from gridswarm.family import bodies, family, impairment
 from gridswarm.names import COORDINATOR, coord_key, family_keys, key
 from gridswarm.neighbours import NeighbourTable
 from gridswarm.participants import Membership, expected_participants
-from gridswarm.security import credentials_of, mac_of
+from gridswarm.security import credentials_of, mac_of, transport_login
 from gridswarm.shards import batch_body, batch_type, shard_index
 from gridswarm.timeline import refs_at
 from gridswarm.wire import Drop, DropCounter, Rejected, decode, encode
@@ -254,5 +254,6 @@ def run_agent(scenario: Scenario, agent_ids: Sequence[str]) -> list[dict[str, An
     """Program of one agent process: open, declare, join, loop, report, close. Raises on failure."""
     from gridswarm.bus import open_session
 
-    with open_session(scenario.bus) as session, Agent(session, scenario, agent_ids) as agent:
+    login = transport_login(scenario, agent_ids[0])
+    with open_session(scenario.bus, login=login) as session, Agent(session, scenario, agent_ids) as agent:
         return agent.run_to_end()

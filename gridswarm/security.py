@@ -28,6 +28,7 @@ if TYPE_CHECKING:
     from gridswarm.config import Scenario
 
 MAC_BYTES = 16
+VIEWER = "viewer"  # a read-only transport identity for observers
 REPLAY_WINDOW = 64  # seqs older than the newest seen minus this are rejected as replays
 
 
@@ -46,18 +47,21 @@ def verify(key: bytes, payload: bytes, mac: bytes | None) -> bool:
 class Credentials:
     """The keys one process holds: its own participants' (to sign) and everyone's it verifies."""
 
-    def __init__(self, keys: dict[str, bytes]) -> None:
+    def __init__(self, keys: dict[str, bytes], passwords: dict[str, str] | None = None) -> None:
         self.keys = keys
+        self.passwords = passwords or {}  # Zenoh usrpwd, per participant (and an observer "viewer")
 
     @classmethod
     def generate(cls, participants: Iterable[str]) -> Credentials:
-        return cls({p: secrets.token_bytes(32) for p in participants})
+        names = list(participants)
+        return cls({p: secrets.token_bytes(32) for p in names},
+                   {p: secrets.token_urlsafe(18) for p in [*names, VIEWER]})
 
     @classmethod
     def load(cls, path: str | Path) -> Credentials:
         try:
             data = json.loads(Path(path).read_text())
-            return cls({p: bytes.fromhex(k) for p, k in data["keys"].items()})
+            return cls({p: bytes.fromhex(k) for p, k in data["keys"].items()}, data.get("passwords", {}))
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise CredentialsError(f"cannot read credentials {path}: {exc}") from None
 
@@ -65,7 +69,7 @@ class Credentials:
         path = Path(path)
         fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
         with os.fdopen(fd, "w") as f:
-            json.dump({"keys": {p: k.hex() for p, k in self.keys.items()}}, f)
+            json.dump({"keys": {p: k.hex() for p, k in self.keys.items()}, "passwords": self.passwords}, f)
 
     def key(self, participant: str) -> bytes | None:
         return self.keys.get(participant)
@@ -86,6 +90,11 @@ def credentials_of(scenario: Scenario) -> Credentials | None:
     sec = scenario.security
     if not sec.hmac:
         return None
+    return _load(scenario)
+
+
+def _load(scenario: Scenario) -> Credentials:
+    sec = scenario.security
     if sec.credentials is None:
         raise CredentialsError("security.hmac is on but no security.credentials file is given")
     return Credentials.load(sec.credentials)
@@ -94,3 +103,68 @@ def credentials_of(scenario: Scenario) -> Credentials | None:
 def mac_of(sample: zenoh.Sample) -> bytes | None:
     attachment = sample.attachment
     return attachment.to_bytes() if attachment is not None else None
+
+
+def transport_login(scenario: Scenario, participant: str) -> tuple[str, str] | None:
+    """(user, password) for a participant's Zenoh session when the run authenticates its transport."""
+    if scenario.security.transport != "usrpwd":
+        return None
+    password = _load(scenario).passwords.get(participant)
+    if password is None:
+        raise CredentialsError(f"no transport password for {participant} in {scenario.security.credentials}")
+    return participant, password
+
+
+def login_groups(scenario: Scenario) -> dict[str, list[str]]:
+    """Transport identity → the participants it speaks for: a process logs in as its first agent (shard hosts
+    and bridges speak for several), the coordinator and the recorder as themselves."""
+    from gridswarm.family import family
+    from gridswarm.names import COORDINATOR, RECORDER
+    from gridswarm.shards import shards
+
+    ids = list(family(scenario.run.family).population(scenario).ids)
+    bridged = [b.ids for b in scenario.launch.bridges]
+    loose = [a for a in ids if not any(a in b for b in bridged)]
+    groups = {s[0]: s for s in [*bridged, *shards(loose, scenario.launch.agents_per_process)]}
+    return {**groups, COORDINATOR: [COORDINATOR], RECORDER: [RECORDER]}
+
+
+def access_control(scenario: Scenario, groups: dict[str, list[str]]) -> dict:
+    """Zenoh ACL for the router: deny by default; everyone may subscribe under the run; each participant may put
+    and hold liveliness tokens only on its own keys; the router delivers what it let in."""
+    run = scenario.run.name
+    everyone = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query", "query"]
+    rules = [
+        {"id": "observe", "permission": "allow", "flows": ["ingress", "egress"], "messages": everyone,
+         "key_exprs": [f"gs/{run}/**"]},
+        {"id": "deliver", "permission": "allow", "flows": ["egress"],
+         "messages": ["put", "liveliness_token", "reply", "declare_queryable"], "key_exprs": [f"gs/{run}/**"]},
+    ]
+    subjects, policies = [{"id": "observer", "usernames": [VIEWER]}], [{"rules": ["observe", "deliver"],
+                                                                       "subjects": ["observer"]}]
+    for i, (user, speaks_for) in enumerate(groups.items()):
+        own = [f"gs/{run}/coord/**" if who == "coord/0" else f"gs/{run}/{who}/**" for who in speaks_for]
+        rules.append({"id": f"own-{i}", "permission": "allow", "flows": ["ingress"],
+                      "messages": ["put", "delete", "declare_queryable", "reply"], "key_exprs": own})
+        tokens = [f"gs/{run}/{kind}/{who}" for who in speaks_for for kind in ("alive", "ready")]
+        rules.append({"id": f"token-{i}", "permission": "allow", "flows": ["ingress"], "messages": ["liveliness_token"],
+                      "key_exprs": tokens})
+        subjects.append({"id": f"p{i}", "usernames": [user]})
+        policies.append({"rules": ["observe", "deliver", f"own-{i}", f"token-{i}"], "subjects": [f"p{i}"]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
+            "policies": policies}
+
+
+def router_auth(scenario: Scenario) -> tuple[dict, dict]:
+    """(usrpwd, access_control) settings of the run's router; writes the password dictionary (mode 0600) beside
+    the credentials file."""
+    creds = _load(scenario)
+    groups = login_groups(scenario)
+    names = list(groups)
+    users = Path(str(scenario.security.credentials)).parent / "zenoh-users.txt"
+    fd = os.open(users, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.writelines(f"{p}:{creds.passwords[p]}\n" for p in [*names, VIEWER])
+    router_password = secrets.token_urlsafe(18)
+    usrpwd = {"user": "router", "password": router_password, "dictionary_file": str(users)}
+    return usrpwd, access_control(scenario, groups)
