@@ -11,14 +11,7 @@ import re
 ROOT = "gs"
 COORDINATOR = "coord/0"
 RECORDER = "recorder/0"
-_ID = re.compile(r"^[a-z][a-z0-9_]*/[A-Za-z0-9_]+$")
 _RUN = re.compile(r"^[A-Za-z0-9_\-]+$")
-
-
-def check_agent_id(agent_id: str) -> str:
-    if not _ID.match(agent_id):
-        raise ValueError(f"agent id {agent_id!r} is not '<family>/<index>' (e.g. 'tcl/17')")
-    return agent_id
 
 
 def check_run_id(run_id: str) -> str:

@@ -180,10 +180,6 @@ def message_type(name: str) -> MessageType:
     return _TYPES[name]
 
 
-def message_types() -> dict[str, MessageType]:
-    return dict(_TYPES)
-
-
 @dataclass(frozen=True, slots=True)
 class Envelope:
     type: str

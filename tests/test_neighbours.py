@@ -49,6 +49,8 @@ def test_latest_masks_unheard_neighbours_and_ignores_non_neighbours() -> None:
     u, heard = t.latest()
     assert heard[0].tolist() == [False, True, False, False, False, False] and u["phase"][0, 1] == 1.5
     assert t.received == 1 and t.drops.total() == 0
+    seq, age = t.ages_s()["kuramoto/2"]
+    assert seq == 0 and 0 <= age < 5
 
 
 def test_link_statistics_count_gaps_duplicates_and_reordering() -> None:
