@@ -61,6 +61,7 @@ class Coordinator:
         self.wall_s = 0.0
         self.running = False
         self.lost: dict[str, dict[str, int]] = {}  # agent → {"detected_ns", "step"}
+        self.outages: list[dict[str, Any]] = []  # participants that were lost and came back
         self._last_step_s = float("inf")  # wall time from which agents may end normally
         self._abort: str | None = None
         self._t_open = time.monotonic()
@@ -149,7 +150,11 @@ class Coordinator:
         """A lost agent's token is back (a re-plugged board, a restarted agent): it takes part again, and the end
         waits for its closing report."""
         with self._cond:
-            if self.lost.pop(who, None) is not None:
+            gone = self.lost.pop(who, None)
+            if gone is not None:
+                back_ns = time.time_ns()
+                self.outages.append({"id": who, "lost_ns": gone["detected_ns"], "back_ns": back_ns,
+                                     "gap_s": round((back_ns - gone["detected_ns"]) / 1e9, 4)})
                 print(f"coordinator: {who} back at step {self.ticks}", flush=True)
                 self._cond.notify_all()
 
@@ -162,7 +167,10 @@ class Coordinator:
         with self._cond:
             if not self.running or who in self.statuses or who in self.lost or time.time() >= self._last_step_s:
                 return  # before the run, after its last step or its closing report: leaving is normal
-            if who not in self._column:  # the recorder: without it the run would lose data
+            if who == COORDINATOR:
+                return  # our own token seen gone: our link to the others is down (a router restart), not us
+            continuing = self.scenario.faults.on_agent_lost == "continue"
+            if who not in self._column and not continuing:  # the recorder: without it the run would lose data
                 self._abort = f"{who} lost at step {self.ticks}"
             else:
                 self.lost[who] = {"detected_ns": detected_ns, "step": self.ticks}
@@ -325,6 +333,7 @@ class Coordinator:
             "steps": run.steps, "sim_time_s": run.steps * run.dt, "duration_s": round(self.wall_s, 4),
             "agents": agents,
             "lost": [{"id": a, **v} for a, v in sorted(self.lost.items())],
+            "outages": self.outages,
             "coordinator": {"ticks": self.ticks, "published": sum(self.published.values()),
                             "dropped": self.drops.by_reason()},
         }
