@@ -155,7 +155,7 @@ def test_optional_services_use_options_their_command_has(service: str) -> None:
     words = command[1:]
     while hasattr(node, "commands"):  # a group (typer may bring its own click: no isinstance)
         if not words or words[0] not in node.commands:
-            pytest.skip(f"`{' '.join(command[:2])}` is not registered yet (another issue's plugin)")
+            pytest.fail(f"`{' '.join(command[:2])}` is not a gridswarm command")
         node, words = node.commands[words[0]], words[1:]
     known = {opt for p in node.params for opt in p.opts}
     assert {w for w in words if w.startswith("--")} <= known
@@ -247,8 +247,7 @@ class LocalSwarm:
 
 def test_compose_services_run_as_processes_and_every_replica_is_a_distinct_agent(tmp_path: Path) -> None:
     if "auto" not in _option_help("agent"):
-        pytest.skip("needs `gridswarm agent --id <family>/auto`: issue 9's changes to gridswarm/cli.py and "
-                    "coordinator/coordinator.py")
+        pytest.fail("`gridswarm agent --id <family>/auto` is gone from the CLI")
     n, run_id = 4, f"compose-{os.getpid()}"
     sets = "run.duration=0.5"
     model = compose_model({count_variable("kuramoto"): str(n), "GRIDSWARM_RUN_ID": run_id, "GRIDSWARM_SET": sets})

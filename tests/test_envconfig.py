@@ -83,7 +83,7 @@ def integrated() -> None:
 
     helps = " ".join(str(getattr(p, "help", "") or "") for p in typer.main.get_command(cli.app).commands["run"].params)
     if "GRIDSWARM_SCENARIO" not in helps:
-        pytest.skip("needs issue 9's changes to gridswarm/cli.py and coordinator/launcher.py")
+        pytest.fail("`gridswarm run` no longer documents GRIDSWARM_SCENARIO")
 
 
 def _run_with(environ: dict[str, str], *args: str) -> subprocess.CompletedProcess[str]:
