@@ -75,12 +75,7 @@ def spectra(path: Path, series: Series, title: str, fmax: float) -> Path:
     ax.set_xlabel("frequency (1/h)")
     ax.set_ylabel("|S(f)|")
     ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
-    ax.set_title(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save_panel(plt, fig, ax, title, path)
 
 
 def xy(path: Path, series: Series, title: str, xlabel: str, ylabel: str, marker: str = "") -> Path:
@@ -93,6 +88,11 @@ def xy(path: Path, series: Series, title: str, xlabel: str, ylabel: str, marker:
     ax.set_ylabel(ylabel)
     if len(series) > 1:
         ax.legend(fontsize=7)
+    return _save_panel(plt, fig, ax, title, path)
+
+
+def _save_panel(plt, fig, ax, title: str, path: Path) -> Path:
+    """The common finish of a one-panel figure: grid, title, tight layout, PNG, close."""
     ax.grid(alpha=0.3)
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
