@@ -25,10 +25,10 @@ from gridswarm.errors import MissingAgentsError, RunAborted, StepTimeoutError
 from gridswarm.family import family
 from gridswarm.names import COORDINATOR, coord_key, family_keys, split_key
 from gridswarm.participants import Membership, Presence, expected_participants
-from gridswarm.security import credentials_of, mac_of, transport_login
+from gridswarm.security import authentic, credentials_of, mac_of, transport_login
 from gridswarm.shards import BATCH_SUFFIX, batch_type, shard_index, unbatch
 from gridswarm.timeline import refs_at, step_refs
-from gridswarm.wire import Drop, DropCounter, Rejected, decode, encode
+from gridswarm.wire import Drop, DropCounter, Rejected, encode
 
 REALTIME_LEAD_S = 0.5  # the epoch is announced this far ahead so every agent starts on time
 LEAVE_GRACE_S = 0.5  # an agent that left may still have its closing report in flight
@@ -94,12 +94,7 @@ class Coordinator:
         try:
             if source not in self._column:
                 raise Rejected(Drop.UNKNOWN_SOURCE, source)
-            payload = sample.payload.to_bytes()
-            if self.credentials is not None and not self.credentials.verify(source, payload, mac_of(sample)):
-                raise Rejected(Drop.BAD_MAC, "missing or wrong MAC")
-            env = decode(payload)
-            if env.src != source:
-                raise Rejected(Drop.SRC_MISMATCH, env.src)
+            env = authentic(sample.payload.to_bytes(), mac_of(sample), source, self.credentials)
         except Rejected as exc:
             with self._cond:
                 self.drops.count(source, exc.reason, exc.detail)
@@ -230,6 +225,9 @@ class Coordinator:
         with self._cond:
             while True:
                 self._check_abort()
+                # cheap test first: it runs on every wake-up, i.e. on every state message of the step
+                if not self.lost and min(int(s.min()) for s in self._latest_seq.values()) >= k:
+                    return
                 live = np.array([a not in self.lost for a in self.agents])
                 behind = np.min(np.stack(list(self._latest_seq.values())), axis=0)
                 if not live.any() or behind[live].min() >= k:

@@ -21,7 +21,6 @@ from gridswarm.errors import RunAborted, StepTimeoutError
 class Tick:
     k: int
     refs: dict[str, float] = field(default_factory=dict)
-    lost: tuple[str, ...] = ()  # agents the coordinator has declared lost
 
 
 ABORT = Tick(-1)

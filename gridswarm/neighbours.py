@@ -19,9 +19,9 @@ from gridswarm.errors import StepTimeoutError
 from gridswarm.impair import Impairment
 from gridswarm.links import LinkStats, report
 from gridswarm.names import split_key
-from gridswarm.security import REPLAY_WINDOW, Credentials
+from gridswarm.security import REPLAY_WINDOW, Credentials, authentic
 from gridswarm.shards import BATCH_SUFFIX, unbatch
-from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, DropCounter, Rejected, decode
+from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, DropCounter, Rejected
 
 Values = tuple[float, ...]
 
@@ -97,11 +97,7 @@ class NeighbourTable:
         try:
             if source not in self.column:
                 raise Rejected(Drop.UNKNOWN_SOURCE, key_expr)
-            if self.credentials is not None and not self.credentials.verify(source, payload, mac):
-                raise Rejected(Drop.BAD_MAC, "missing or wrong MAC")
-            env = decode(payload, self.max_bytes)
-            if env.src != source:
-                raise Rejected(Drop.SRC_MISMATCH, f"src {env.src!r} on {source}'s key")
+            env = authentic(payload, mac, source, self.credentials, self.max_bytes)
             if env.type == self.expected_type:
                 body = env.body
                 entries = [(source, tuple([float(body[f]) for f in self.fields]))]

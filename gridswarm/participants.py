@@ -38,7 +38,6 @@ class Presence:
         ``on_join(who)`` when one's token comes (first, or back)."""
         self.expected = set(expected)
         self.present: set[str] = set()
-        self.left: set[str] = set()
         self.on_leave = on_leave
         self.on_join = on_join
         self._cond = threading.Condition()
@@ -52,7 +51,6 @@ class Presence:
                 self.present.add(who)
             else:
                 self.present.discard(who)
-                self.left.add(who)
             self._cond.notify_all()
         if sample.kind == zenoh.SampleKind.DELETE and who in self.expected and self.on_leave is not None:
             self.on_leave(who, time.time_ns())
@@ -67,11 +65,6 @@ class Presence:
                 if left <= 0:
                     raise MissingAgentsError(what, self.expected - self.present, timeout_s)
                 self._cond.wait(left)
-
-    def gone(self) -> set[str]:
-        """Expected participants whose token was withdrawn (process ended or lost)."""
-        with self._cond:
-            return self.left & self.expected
 
     def close(self) -> None:
         self._sub.undeclare()

@@ -31,10 +31,10 @@ from gridswarm.family import bodies, family, impairment
 from gridswarm.names import COORDINATOR, coord_key, family_keys, key
 from gridswarm.neighbours import NeighbourTable
 from gridswarm.participants import Membership, expected_participants
-from gridswarm.security import credentials_of, mac_of, transport_login
+from gridswarm.security import authentic, credentials_of, mac_of, transport_login
 from gridswarm.shards import batch_body, batch_type, shard_index
 from gridswarm.timeline import refs_at
-from gridswarm.wire import Drop, DropCounter, Rejected, decode, encode
+from gridswarm.wire import Drop, DropCounter, Rejected, encode
 
 LINKS_EVERY = 200  # steps between link reports (and one at the end)
 
@@ -111,14 +111,9 @@ class Agent:
     # -- coordinator callbacks (bad input counted, never raised) -----------------------------------------
     def _coord(self, sample: zenoh.Sample, expected: str) -> dict[str, Any] | None:
         try:
-            payload = sample.payload.to_bytes()
-            if self.credentials is not None and not self.credentials.verify(COORDINATOR, payload, mac_of(sample)):
-                raise Rejected(Drop.BAD_MAC, "coordinator message")
-            env = decode(payload)
+            env = authentic(sample.payload.to_bytes(), mac_of(sample), COORDINATOR, self.credentials)
             if env.type != expected:
                 raise Rejected(Drop.UNKNOWN_TYPE, env.type)
-            if env.src != COORDINATOR:
-                raise Rejected(Drop.SRC_MISMATCH, env.src)
         except Rejected as exc:
             self.drops.count(COORDINATOR, exc.reason, exc.detail)
             return None
@@ -131,7 +126,7 @@ class Agent:
             if lost:
                 for table in self.tables.values():
                     table.forget(lost)
-            self.clock.push(Tick(body["k"], body["refs"], lost))
+            self.clock.push(Tick(body["k"], body["refs"]))
 
     def _on_run(self, sample: zenoh.Sample) -> None:
         body = self._coord(sample, messages.RUN.name)

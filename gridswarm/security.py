@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from gridswarm.errors import GridswarmError
+from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, Envelope, Rejected, decode
 
 if TYPE_CHECKING:
     import zenoh
@@ -168,3 +169,16 @@ def router_auth(scenario: Scenario) -> tuple[dict, dict]:
     router_password = secrets.token_urlsafe(18)
     usrpwd = {"user": "router", "password": router_password, "dictionary_file": str(users)}
     return usrpwd, access_control(scenario, groups)
+
+
+def authentic(
+    payload: bytes, mac: bytes | None, sender: str, credentials: Credentials | None, max_bytes: int = MAX_PAYLOAD_BYTES
+) -> Envelope:
+    """Every receiver's first step: the MAC (when the run signs), then `decode`, then that the envelope speaks for
+    the key it came on. Raises `Rejected` with the reason."""
+    if credentials is not None and not credentials.verify(sender, payload, mac):
+        raise Rejected(Drop.BAD_MAC, "missing or wrong MAC")
+    env = decode(payload, max_bytes)
+    if env.src != sender:
+        raise Rejected(Drop.SRC_MISMATCH, f"src {env.src!r} on {sender}'s key")
+    return env
