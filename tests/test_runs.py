@@ -62,7 +62,8 @@ def test_lockstep_equals_engine_exactly(runs: dict[str, Path]) -> None:
     engine, lockstep = _phases(runs["engine"]), _phases(runs["lockstep"])
     assert np.max(np.abs(engine - lockstep)) <= 1e-12
     # and the run is not trivial: K rises at t = 2 s and the oscillators lock
-    assert order_parameter(engine[150]) < 0.9 < 0.99 < order_parameter(engine[-1])
+    assert order_parameter(engine[150]) < 0.9
+    assert order_parameter(engine[-1]) > 0.99
 
 
 def test_realtime_stays_within_tolerance_of_engine(runs: dict[str, Path]) -> None:
