@@ -9,7 +9,9 @@ coordinator waits for all N. Measured over the stepping phase only (ticks 0…st
 * floor — `_floor_agent.py` processes and a coordinator in this process: plain peer sessions on loopback
   (one listening hub, multicast off, like `gridswarm.bus`), msgpack maps, the model's own `rk4_step`; no
   envelope, validation, link statistics or supervision. Its final phases are checked against a vectorised
-  run of the same steps, so the floor provably does the same work.
+  run of the same steps, so the floor provably does the same work. Two floors, one per exchange design: *mesh*
+  (each agent subscribes to the others) and *hub* (the tick carries all N phases); gridswarm is compared with the
+  floor of the design it runs (its lockstep default is the state board, i.e. the hub).
 
 The recorder is an observer off the barrier's critical path and the floor has none, so it is left out unless
 ``--record`` (then it competes for the same 2 cores, and the figure includes MCAP writing).
@@ -38,7 +40,7 @@ from gridswarm.family import family
 from gridswarm.timeline import step_refs
 
 SCENARIO = HERE.parent / "scenarios" / "kuramoto.toml"
-STEPS = {4: 300, 16: 300, 64: 60}  # per N, the same for both sides; N = 64 (~0.5 s a step) bounded for time
+STEPS = {4: 300, 16: 300, 64: 300}  # per N, the same for every side
 REPEAT = {4: 3, 16: 2, 64: 1}  # interleaved runs per side; small N are cheap, so more of them damp the noise
 GOAL = 1.5  # framework / floor, at most
 TIMEOUT_S = 120.0
@@ -73,15 +75,16 @@ class Workload:
         return x
 
 
-def overrides(n: int, steps: int, dt: float, record: bool) -> list[str]:
-    return [f"kuramoto.n={n}", f"run.duration={steps * dt!r}", f"record.enabled={str(record).lower()}"]
+def overrides(n: int, steps: int, dt: float, record: bool, exchange: str = "auto") -> list[str]:
+    return [f"kuramoto.n={n}", f"run.duration={steps * dt!r}", f"record.enabled={str(record).lower()}",
+            f"launch.exchange={exchange}"]
 
 
 # -- framework -----------------------------------------------------------------------------------------------
-def run_framework(n: int, steps: int, dt: float, record: bool) -> dict[str, Any]:
+def run_framework(n: int, steps: int, dt: float, record: bool, exchange: str) -> dict[str, Any]:
     from gridswarm.coordinator.launcher import launch, resolve
 
-    scenario = resolve(SCENARIO, "lockstep", overrides(n, steps, dt, record))
+    scenario = resolve(SCENARIO, "lockstep", overrides(n, steps, dt, record, exchange))
     assert scenario.run.steps == steps
     out = Path(tempfile.mkdtemp(prefix=f"gs-bench-{n}-"))
     t0 = time.perf_counter()
@@ -98,21 +101,25 @@ def run_framework(n: int, steps: int, dt: float, record: bool) -> dict[str, Any]
     shutil.rmtree(out, ignore_errors=True)
     dropped = sum(sum(a["dropped"].values()) for a in summary["agents"])
     return {"ms_per_step": 1e3 * summary["duration_s"] / steps, "stepping_s": summary["duration_s"],
-            "total_s": round(total, 2), "dropped": dropped}
+            "total_s": round(total, 2), "dropped": dropped, "exchange": summary["exchange"]}
 
 
 # -- floor ---------------------------------------------------------------------------------------------------
 class FloorCoordinator:
-    """Counts the N states of each step; the loop publishes the next tick when one is complete."""
+    """Counts the N states of each step (and keeps their phases, for the hub's tick); the loop publishes the
+    next tick when one is complete."""
 
     def __init__(self, n: int) -> None:
         self.n = n
         self.count: dict[int, int] = {}
+        self.phases = np.zeros(n)
         self._cond = threading.Condition()
 
     def on_state(self, sample: zenoh.Sample) -> None:
-        k = msgpack.unpackb(sample.payload.to_bytes())["k"]
+        msg = msgpack.unpackb(sample.payload.to_bytes())
+        k = msg["k"]
         with self._cond:
+            self.phases[msg["i"]] = msg["phase"]
             self.count[k] = self.count.get(k, 0) + 1
             if self.count[k] == self.n:
                 self._cond.notify_all()
@@ -123,7 +130,7 @@ class FloorCoordinator:
                 raise TimeoutError(f"floor: step {k} incomplete after {timeout_s:g} s")
 
 
-def run_floor(w: Workload) -> dict[str, Any]:
+def run_floor(w: Workload, exchange: str) -> dict[str, Any]:
     hub, run = free_endpoint(), f"floor{w.n}-{secrets.token_hex(3)}"
     coord = FloorCoordinator(w.n)
     t_start = time.perf_counter()
@@ -135,12 +142,15 @@ def run_floor(w: Workload) -> dict[str, Any]:
         for i in range(w.n):
             args = ["--hub", hub, "--run", run, "--index", str(i), "--n", str(w.n), "--steps", str(w.steps),
                     "--dt", repr(w.dt), "--omega", repr(float(w.omega[i])), "--phase0", repr(float(w.phase0[i])),
-                    "--timeout", str(TIMEOUT_S)]
+                    "--timeout", str(TIMEOUT_S), "--exchange", exchange]
             procs.append(spawn("_floor_agent.py", args))
         ready.wait({str(i) for i in range(w.n)}, TIMEOUT_S)
         t0 = time.perf_counter()
         for k in range(w.steps + 1):
-            tick.put(msgpack.packb({"k": k, "K": w.coupling[k]}))
+            msg: dict[str, Any] = {"k": k, "K": w.coupling[k]}
+            if exchange == "hub":
+                msg["phases"] = coord.phases.astype("<f8").tobytes()
+            tick.put(msgpack.packb(msg))
             coord.wait(k, TIMEOUT_S)
         stepping = time.perf_counter() - t0
         end.put(b"")
@@ -158,37 +168,46 @@ def run_floor(w: Workload) -> dict[str, Any]:
 
 
 # -- the benchmark -------------------------------------------------------------------------------------------
-def benchmark(sizes: list[int], steps: dict[int, int], record: bool, repeats: dict[int, int], log) -> dict[str, Any]:
+def benchmark(sizes: list[int], steps: dict[int, int], record: bool, repeats: dict[int, int], exchange: str,
+              log) -> dict[str, Any]:
     env, results = machine(), []
     dt = load_scenario(SCENARIO).run.dt
     for n in sizes:
         w, _ = Workload.of(n, steps[n], overrides(n, steps[n], dt, record))
-        floors, frames, failures = [], [], []
+        floors: dict[str, list[dict[str, Any]]] = {"hub": [], "mesh": []}
+        frames, failures = [], []
         repeat, busy_before = repeats[n], busy()
-        for r in range(repeat):  # interleaved so drift in machine load hits both sides alike
-            floors.append(run_floor(w))
-            log(f"N={n} run {r + 1}/{repeat}: floor {floors[-1]['ms_per_step']:.2f} ms/step")
+        for r in range(repeat):  # interleaved so drift in machine load hits every side alike
+            for design in ("hub", "mesh") if r == 0 else ("hub",):  # the mesh floor once: context, and slow
+                floors[design].append(run_floor(w, design))
+                log(f"N={n} run {r + 1}/{repeat}: {design} floor {floors[design][-1]['ms_per_step']:.2f} ms/step")
             try:
-                frames.append(run_framework(n, w.steps, w.dt, record))
+                frames.append(run_framework(n, w.steps, w.dt, record, exchange))
             except RuntimeError as exc:  # not a figure; counted and shown, then one more try
                 failures.append(str(exc).splitlines()[0])
                 log(f"N={n}: gridswarm run failed, retrying once: {failures[-1]}")
-                frames.append(run_framework(n, w.steps, w.dt, record))
-            log(f"N={n} run {r + 1}/{repeat}: gridswarm {frames[-1]['ms_per_step']:.2f} ms/step")
+                frames.append(run_framework(n, w.steps, w.dt, record, exchange))
+            log(f"N={n} run {r + 1}/{repeat}: gridswarm ({frames[-1]['exchange']}) "
+                f"{frames[-1]['ms_per_step']:.2f} ms/step")
+        # the floor of the design gridswarm ran: the board is a hub, the mesh a mesh
+        same = floors["hub" if frames[0]["exchange"] == "board" else "mesh"]
         # Best of the runs: on a shared machine the least disturbed run is the closest to the code's own cost.
-        fw, fl = min(f["ms_per_step"] for f in frames), min(f["ms_per_step"] for f in floors)
+        fw, fl = min(f["ms_per_step"] for f in frames), min(f["ms_per_step"] for f in same)
         results.append({
             "n": n, "steps": w.steps, "runs": repeat, "cpu_busy_before_pct": busy_before,
+            "exchange": frames[0]["exchange"],
             "framework_ms_per_step": round(fw, 3), "floor_ms_per_step": round(fl, 3),
+            "floor_hub_ms_per_step": round(min(f["ms_per_step"] for f in floors["hub"]), 3),
+            "floor_mesh_ms_per_step": round(min(f["ms_per_step"] for f in floors["mesh"]), 3),
             "ratio": round(fw / fl, 3), "meets_goal": fw / fl <= GOAL,
             "median_ratio": round(statistics.median(f["ms_per_step"] for f in frames)
-                                  / statistics.median(f["ms_per_step"] for f in floors), 3),
+                                  / statistics.median(f["ms_per_step"] for f in same), 3),
             "framework_runs_ms": [round(f["ms_per_step"], 3) for f in frames],
-            "floor_runs_ms": [round(f["ms_per_step"], 3) for f in floors],
+            "floor_runs_ms": [round(f["ms_per_step"], 3) for f in same],
             "framework_dropped": sum(f["dropped"] for f in frames),
             "framework_failed_runs": failures,
-            "floor_max_phase_error_rad": max(f["max_phase_error_rad"] for f in floors),
-            "wall_s": round(sum(f["total_s"] for f in frames + floors), 1),
+            "floor_max_phase_error_rad": max(f["max_phase_error_rad"] for fs in floors.values() for f in fs),
+            "wall_s": round(sum(f["total_s"] for f in frames + floors["hub"] + floors["mesh"]), 1),
         })
     return {
         "benchmark": "lockstep", "unit": "ms/step", "goal": f"framework/floor <= {GOAL}", "recorder": record,
@@ -198,10 +217,11 @@ def benchmark(sizes: list[int], steps: dict[int, int], record: bool, repeats: di
 
 
 def print_report(rep: dict[str, Any]) -> None:
-    headers = ["N", "steps", "runs", "CPU busy before", "gridswarm ms/step", "bare zenoh ms/step", "ratio",
-               f"<= {GOAL}x"]
+    headers = ["N", "steps", "runs", "CPU busy before", "gridswarm ms/step", "exchange", "bare hub ms/step",
+               "bare mesh ms/step", "ratio (same design)", f"<= {GOAL}x"]
     rows = [(r["n"], r["steps"], r["runs"], f"{r['cpu_busy_before_pct']:.0f} %", f"{r['framework_ms_per_step']:.2f}",
-             f"{r['floor_ms_per_step']:.2f}", f"{r['ratio']:.2f}x", "yes" if r["meets_goal"] else "NO")
+             r["exchange"], f"{r['floor_hub_ms_per_step']:.2f}", f"{r['floor_mesh_ms_per_step']:.2f}",
+             f"{r['ratio']:.2f}x", "yes" if r["meets_goal"] else "NO")
             for r in rep["results"]]
     print(f"lockstep Kuramoto, all-to-all; recorder {'included' if rep['recorder'] else 'excluded'}; "
           f"stepping phase only, best of the runs; {rep['machine']['cpus']} CPUs "
@@ -220,14 +240,16 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     ap.add_argument("--sizes", type=int, nargs="+", default=list(STEPS), help="agent counts N (default 4 16 64)")
-    ap.add_argument("--steps", type=int, help="steps for every N (default 300 for N <= 16, 60 above)")
+    ap.add_argument("--steps", type=int, help="steps for every N (default 300)")
     ap.add_argument("--repeat", type=int, help="runs per side and N, best reported (default 3/2/1 for 4/16/64)")
     ap.add_argument("--record", action="store_true", help="run gridswarm with its recorder (default: without)")
     ap.add_argument("--quick", action="store_true", help="N = 4 only, 30 steps (smoke test)")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    ap.add_argument("--exchange", choices=["auto", "board", "mesh"], default="auto",
+                    help="gridswarm's lockstep exchange (launch.exchange; auto = the board)")
     a = ap.parse_args()
     sizes = [4] if a.quick else a.sizes
-    n_steps = {n: a.steps or (30 if a.quick else STEPS.get(n, 300 if n <= 16 else 60)) for n in sizes}
+    n_steps = {n: a.steps or (30 if a.quick else STEPS.get(n, 300)) for n in sizes}
     repeats = {n: a.repeat or (1 if a.quick else REPEAT.get(n, 1)) for n in sizes}
     quiet = a.json
 
@@ -235,7 +257,7 @@ if __name__ == "__main__":
         if not quiet:
             print(text, file=sys.stderr, flush=True)
 
-    report = benchmark(sizes, n_steps, a.record, repeats, log)
+    report = benchmark(sizes, n_steps, a.record, repeats, a.exchange, log)
     if a.json:
         print(json.dumps(report))
     else:

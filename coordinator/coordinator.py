@@ -20,10 +20,12 @@ import numpy as np
 import zenoh
 
 from gridswarm import messages
+from gridswarm.board import board_entry, exchange_of
 from gridswarm.config import Scenario
+from gridswarm.coordinator.restart import Restarts
 from gridswarm.errors import MissingAgentsError, RunAborted, StepTimeoutError
-from gridswarm.family import family
-from gridswarm.names import COORDINATOR, coord_key, family_keys, split_key
+from gridswarm.family import family, impairment
+from gridswarm.names import COORDINATOR, RECORDER, coord_key, family_keys, split_key
 from gridswarm.participants import Membership, Presence, expected_participants
 from gridswarm.security import authentic, credentials_of, mac_of, transport_login
 from gridswarm.shards import BATCH_SUFFIX, batch_type, shard_index, unbatch
@@ -55,6 +57,14 @@ class Coordinator:
         self.published: Counter[str] = Counter()
         self.statuses: dict[str, dict[str, Any]] = {}
         self._latest_seq = {ch: np.full(n, -1, dtype=np.int64) for ch in self.family.channels}
+        self._t_pub = {ch: np.zeros(n, dtype=np.int64) for ch in self.family.channels}
+        impair = impairment(scenario, self.family, self.pop)
+        self.exchange = exchange_of(scenario, impair is not None and impair.active)
+        self._tick: dict[str, Any] | None = None  # the tick the barrier waits on (re-sent when the lost change)
+        # lockstep: (channel, agent) states of step `_wait_k` still to come; the barrier is woken once, when the
+        # last one arrives, not on each of the N (a thread switch per message is what a hub cannot afford)
+        self._wait_k = -1
+        self._pending = 0
         self._cond = threading.Condition()
         self._declared: list[Any] = []
         self.ticks = 0
@@ -65,6 +75,8 @@ class Coordinator:
         self._last_step_s = float("inf")  # wall time from which agents may end normally
         self._abort: str | None = None
         self._t_open = time.monotonic()
+        self.announcement: dict[str, Any] | None = None
+        self.restarts = Restarts(self)  # faults.on_agent_lost = "restart": checkpoints, and resuming the respawned
 
     def __enter__(self) -> Coordinator:
         s, run = self.session, self.run
@@ -75,9 +87,10 @@ class Coordinator:
         self.pubs = {ch: s.declare_publisher(coord_key(run, ch), congestion_control=block)
                      for ch in ("run", "tick", "ref", "event", "status")}
         self._declared += list(self.pubs.values())
+        self._declared += self.restarts.declare(s)
         self.membership = Membership(s, run, COORDINATOR, expected_participants(self.scenario), self._on_leave,
                                      self._on_join)
-        self.ready = Presence(s, run, expected_participants(self.scenario), "ready")
+        self.ready = Presence(s, run, expected_participants(self.scenario), "ready", on_join=self.restarts.on_ready)
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -124,19 +137,31 @@ class Coordinator:
                 self.drops.count(source, exc.reason, exc.detail)
             return
         with self._cond:
-            latest, board = self._latest_seq[ch], self.board[ch]
+            latest, board, t_pub = self._latest_seq[ch], self.board[ch], self._t_pub[ch]
             for agent, values in entries:
                 j = self._column[agent]
                 if env.seq > latest[j]:
+                    if latest[j] < self._wait_k <= env.seq:
+                        self._pending -= 1
                     latest[j] = env.seq
+                    t_pub[j] = env.t_pub
                     for f, v in zip(fields, values, strict=True):
                         board[f][j] = v
-            self._cond.notify_all()
+                else:  # on the board the coordinator is every state's only receiver: it is the one to tell
+                    reason = Drop.DUPLICATE if env.seq == latest[j] else Drop.REPLAY
+                    self.drops.count(agent, reason, f"seq {env.seq} after {latest[j]}")
+            if self._pending <= 0 or self.lost:  # with agents lost, _wait_states decides who is still awaited
+                self._cond.notify_all()
 
     def _on_status(self, sample: zenoh.Sample) -> None:
+        if split_key(str(sample.key_expr)) == (self.run, RECORDER, "status"):
+            self._on_recorder_status(sample)
+            return
         got = self._decoded(sample)
         if got is not None and got[1].type == messages.AGENT_STATUS.name:
             with self._cond:
+                if self.restarts.failed_mid_run(got[0], got[1].body):
+                    return  # its process exits and is restarted: its leaving is the loss
                 self.statuses[got[0]] = got[1].body
                 self.lost.pop(got[0], None)  # it had only left a little ahead of its report
                 self._cond.notify_all()
@@ -153,6 +178,19 @@ class Coordinator:
                 print(f"coordinator: {who} back at step {self.ticks}", flush=True)
                 self._cond.notify_all()
 
+    def _on_recorder_status(self, sample: zenoh.Sample) -> None:
+        """The recorder cannot write (a full disk): the run stops, with its reason, rather than lose data."""
+        try:
+            env = authentic(sample.payload.to_bytes(), mac_of(sample), RECORDER, self.credentials)
+        except Rejected as exc:
+            with self._cond:
+                self.drops.count(RECORDER, exc.reason, exc.detail)
+            return
+        if env.type == messages.RECORDER_STATUS.name and env.body["state"] == "failed":
+            with self._cond:
+                self._abort = f"recorder failed: {env.body['reason']}"
+                self._cond.notify_all()
+
     def _on_leave(self, who: str, detected_ns: int) -> None:
         """An expected participant's alive token went: the scenario's policy decides (faults.on_agent_lost).
 
@@ -160,10 +198,14 @@ class Coordinator:
         its last state and closing report arrive: a loss is revoked when the report comes, and an abort waits
         `LEAVE_GRACE_S` for it."""
         with self._cond:
+            if self._abort is not None:
+                return  # the run is already stopping, for a reason a later loss must not overwrite
             if not self.running or who in self.statuses or who in self.lost or time.time() >= self._last_step_s:
                 return  # before the run, after its last step or its closing report: leaving is normal
             if who == COORDINATOR:
                 return  # our own token seen gone: our link to the others is down (a router restart), not us
+            if self.restarts.take(who, detected_ns):
+                return  # on_agent_lost = "restart": the launcher respawns its process, which rejoins
             continuing = self.scenario.faults.on_agent_lost == "continue"
             if who not in self._column and not continuing:  # the recorder: without it the run would lose data
                 self._abort = f"{who} lost at step {self.ticks}"
@@ -190,6 +232,7 @@ class Coordinator:
         with self._cond:
             while (left := wall_s - time.time()) > 0:
                 self._check_abort()
+                self.restarts.realtime()
                 self._cond.wait(min(left, 0.2))
             self._check_abort()
 
@@ -216,6 +259,7 @@ class Coordinator:
             "seed": run.seed, "dt": run.dt, "steps": run.steps, "speed": run.speed,
         }
         self.running = True
+        self.announcement = info
         self._put("run", messages.RUN.name, 0, 0.0, info)
         return info
 
@@ -228,10 +272,17 @@ class Coordinator:
                 # cheap test first: it runs on every wake-up, i.e. on every state message of the step
                 if not self.lost and min(int(s.min()) for s in self._latest_seq.values()) >= k:
                     return
+                if self.exchange == "mesh" and sorted(self.lost) != (self._tick or {}).get("lost", []):
+                    self._cond.release()  # publishing can block: never under the lock the callbacks need
+                    try:
+                        self._retick_for_lost(k)
+                    finally:
+                        self._cond.acquire()
                 live = np.array([a not in self.lost for a in self.agents])
                 behind = np.min(np.stack(list(self._latest_seq.values())), axis=0)
                 if not live.any() or behind[live].min() >= k:
                     return
+                deadline = self.restarts.barrier(k, deadline)  # waits for a restarting process, resumes it
                 left = deadline - time.monotonic()
                 if left <= 0:
                     late = [a for a, s, ok in zip(self.agents, behind, live, strict=True) if ok and s < k]
@@ -263,9 +314,36 @@ class Coordinator:
                 self._last_step_s = time.time()
             if self.lost:
                 tick["lost"] = sorted(self.lost)
+            if self.exchange == "board" and k > 0:
+                tick["board"] = self._board_of_step()
+            self._tick = tick
+            with self._cond:
+                self._wait_k = k
+                self._pending = sum(int((s < k).sum()) for s in self._latest_seq.values())
+                self.restarts.ticked(k)
             self._put("tick", messages.TICK.name, k, k * dt, tick)
             self._wait_states(k)
             self.ticks = k + 1
+
+    def _board_of_step(self) -> dict[str, Any]:
+        """The coupled fields of every agent as the barrier left them (step k−1), for tick k."""
+        with self._cond:
+            return {ch: board_entry(self._latest_seq[ch], self._t_pub[ch], {f: self.board[ch][f] for f in fields})
+                    for ch, fields in self.family.coupled.items() if fields}
+
+    def _retick_for_lost(self, k: int) -> None:
+        """Re-send tick k with the lost list: on the mesh, an agent may be waiting for a step-(k−1) value the
+        lost one sent the coordinator but not it; the repeated tick makes it drop that neighbour and go on."""
+        with self._cond:
+            self._tick = {**self._tick, "lost": sorted(self.lost)}
+        self._put("tick", messages.TICK.name, k, k * self.scenario.run.dt, self.repeated_tick())
+
+    def repeated_tick(self) -> dict[str, Any] | None:
+        """The tick the barrier waits on, to send again; on the mesh with the board of step k−1, from which an
+        agent takes a value the lost (or restarting) sender never delivered to it."""
+        if self._tick is None or self.exchange == "board" or self._tick["k"] == 0:
+            return self._tick
+        return {**self._tick, "board": self._board_of_step()}
 
     def drive_realtime(self, info: dict[str, Any]) -> None:
         run = self.scenario.run
@@ -295,6 +373,7 @@ class Coordinator:
         timeout = self.scenario.timing.end_timeout_s
         deadline = time.monotonic() + timeout
         with self._cond:
+            self.restarts.ended()  # a process still restarting now missed the run: lost
             while missing := set(self.agents) - set(self.statuses) - set(self.lost):
                 self._check_abort()
                 left = deadline - time.monotonic()
@@ -326,12 +405,13 @@ class Coordinator:
             })
         run = self.scenario.run
         return {
-            "run_id": self.run, "mode": self.scenario.mode, "state": state, "reason": reason,
+            "run_id": self.run, "mode": self.scenario.mode, "exchange": self.exchange, "state": state, "reason": reason,
             "scenario": self.scenario.source, "family": run.family, "seed": run.seed, "dt": run.dt,
             "steps": run.steps, "sim_time_s": run.steps * run.dt, "duration_s": round(self.wall_s, 4),
             "agents": agents,
             "lost": [{"id": a, **v} for a, v in sorted(self.lost.items())],
             "outages": self.outages,
+            "restarts": self.restarts.summary(),
             "coordinator": {"ticks": self.ticks, "published": sum(self.published.values()),
                             "dropped": self.drops.by_reason()},
         }

@@ -27,6 +27,7 @@ import tomli_w
 
 from gridswarm.bus import free_tcp_endpoint
 from gridswarm.config import BusConfig, Mode, Scenario, apply_override, load_scenario, scenario_to_dict
+from gridswarm.coordinator.faults import Faults
 from gridswarm.envconfig import EnvConfig, child_environ
 from gridswarm.errors import GridswarmError, ProcessFailedError, RunAborted
 from gridswarm.family import family
@@ -44,6 +45,7 @@ class Child:
     proc: subprocess.Popen[bytes]
     log_path: Path
     log: IO[bytes]
+    args: tuple[str, ...] = ()  # its gridswarm command line: a respawn runs it again
 
     def tail(self) -> str:
         self.log.flush()
@@ -62,7 +64,7 @@ def resolve(path: str | Path, mode: Mode | None, overrides: list[str] | None) ->
     if mode is not None:
         apply_override(data, f"run.mode={mode}")
     apply_override(data, f"run.name={new_run_id(base.run.name)}")
-    if data["net"]["mode"] == "real" or data["security"]["transport"] == "usrpwd":
+    if data["net"]["mode"] == "real" or data["security"]["transport"] != "none":
         # a router star: one TCP uplink per agent process, and one gate that checks logins and access
         data["bus"]["mode"] = "client"
     chose_endpoint = any(o.startswith("bus.rendezvous") for o in overrides or [])
@@ -96,13 +98,15 @@ class Swarm:
         self.net = net  # --net real: every child runs in its network namespace
         self.view = view  # `gridswarm view` sink arguments (--spawn, --save FILE …); None: no live viewer
         self.children: list[Child] = []
+        self.faults = Faults(self)  # respawns (on_agent_lost = "restart") and faults.schedule
         (out / "logs").mkdir(parents=True, exist_ok=True)
         self.scenario_file = out / "scenario.toml"
         self.scenario_file.write_text(scenario.text)
 
-    def spawn(self, name: str, *args: str) -> Child:
+    def spawn(self, name: str, *args: str, again: bool = False) -> Child:
+        """Start a child; ``again``: it replaces a process of the same name, whose log it continues."""
         log_path = self.out / "logs" / f"{name.replace('/', '-')}.log"
-        log = log_path.open("wb")
+        log = log_path.open("ab" if again else "wb")
         # GRIDSWARM_* are already in the resolved scenario file; applied again they would undo its unique run id.
         env = {**child_environ(), "PYTHONUNBUFFERED": "1"}
         # A new session: the launcher alone decides when and how its children are signalled.
@@ -111,7 +115,7 @@ class Swarm:
             command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
             start_new_session=True,
         )
-        child = Child(name, proc, log_path, log)
+        child = Child(name, proc, log_path, log, args)
         self.children.append(child)
         return child
 
@@ -126,9 +130,14 @@ class Swarm:
             ready.unlink(missing_ok=True)  # left by an earlier run into the same folder
             viewer = self.spawn("viewer", "view", "--scenario", scen, "--ready-file", str(ready), *self.view)
             _wait_file(viewer, ready, sc.timing.join_timeout_s)
+        self.faults.start()  # its observer hears the coordinator from the announcement on
         self.spawn("coordinator", "coordinator", "--scenario", scen, "--out", str(self.out))
         if sc.record.enabled:
             self.spawn("recorder", "record", "--scenario", scen, "--out", str(self.out))
+        if sc.attack:  # before the agents, so the attacker hears the run from its start
+            from gridswarm.coordinator.attack_launch import start_attackers
+
+            start_attackers(self)
         bridged = {a for b in sc.launch.bridges for a in b.ids}
         for n, b in enumerate(sc.launch.bridges, start=1):
             self.spawn(f"bridge-{n}", *b.command, "--scenario", scen, *(arg for a in b.ids for arg in ("--id", a)))
@@ -149,9 +158,13 @@ class Swarm:
         core = [c for c in waited if c.name in ("coordinator", "recorder")]
         core_done_at: float | None = None
         while True:
+            self.faults.poll()  # scheduled faults that are due
             for child in list(waited):
                 code = child.proc.poll()
                 if code is not None and code != 0:
+                    if child not in core and (again := self.faults.respawn(child, code)) is not None:
+                        waited[waited.index(child)] = again  # on_agent_lost = "restart"
+                        continue
                     if tolerate and child not in core:
                         print(f"{child.name} exited with code {code}; the run continues without it", file=sys.stderr)
                         waited.remove(child)
@@ -163,7 +176,7 @@ class Swarm:
                 core_done_at = core_done_at or time.monotonic()
                 if time.monotonic() - core_done_at > GRACE_S:
                     stuck = [c.name for c in waited if c.proc.poll() is None]
-                    if tolerate:
+                    if tolerate or self.faults.restart:  # frozen, or respawned too late for the run
                         print(f"stopping agents that did not exit: {', '.join(stuck)}", file=sys.stderr)
                         return
                     raise RunAborted(f"the run ended but these did not exit: {', '.join(stuck)}")
@@ -180,6 +193,7 @@ class Swarm:
 
     def stop(self) -> None:
         """SIGINT to agents and coordinator, then the recorder, the viewer, the router; SIGKILL whatever lingers."""
+        self.faults.close()  # a frozen process takes no SIGINT
         order = [
             [c for c in self.children if c.name not in ("recorder", "router", "viewer")],
             [c for c in self.children if c.name == "recorder"],
@@ -249,6 +263,10 @@ def with_new_credentials(scenario: Scenario, path: Path) -> Scenario:
     from gridswarm.security import Credentials
 
     Credentials.generate(expected_participants(scenario)).save(path)
+    if scenario.security.transport == "tls":
+        from gridswarm.tls import issue_for_run
+
+        issue_for_run(scenario, path)  # a CA and a certificate per session, beside the credentials
     data = scenario_to_dict(scenario)
     data["security"]["credentials"] = str(path.resolve())
     return scenario_from_dict(data, source=scenario.source, text=tomli_w.dumps(_without_none(data)))
@@ -273,6 +291,10 @@ def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0, view: list[s
     run has no bus to watch, so its recording is replayed into the same sinks once it is written.
     """
     out.mkdir(parents=True, exist_ok=True)
+    if scenario.attack:
+        from gridswarm.coordinator.attack_launch import check_attacks
+
+        check_attacks(scenario)
     secured = scenario.security.hmac or scenario.security.transport != "none"
     if secured and scenario.security.credentials is None:
         scenario = with_new_credentials(scenario, out / "credentials.json")
@@ -300,7 +322,12 @@ def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0, view: list[s
         finally:
             swarm.stop()
     summary = merge_recorder_report(out)
+    if scenario.attack:  # the attacker's counts, the receivers' detections, the recording's audit
+        from gridswarm.coordinator.attack_launch import merge_attacks
+
+        summary = merge_attacks(out, summary)
     summary["processes"] = {c.name: c.proc.pid for c in swarm.children}
+    summary["faults"] = swarm.faults.report()  # respawned processes, scheduled faults as they fired
     if network is not None:
         summary["net"] = network.report  # plan, IP drops and TCP retransmissions per namespace, relay holds
     (out / "summary.json").write_text(json.dumps(summary, indent=2))

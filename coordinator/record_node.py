@@ -5,13 +5,19 @@ never stalls the network threads. When the coordinator announces the end, the re
 many messages per key as every publisher says it sent (their closing reports carry the counts), then finishes
 the file. SIGTERM and SIGINT finish the file too: everything received up to then is in it. The signal handlers
 only set a flag, so a signal can never land inside a half-written MCAP record.
+
+When the disk refuses a write (full, over quota, I/O error) the recorder says so on stderr and publishes a
+``recorder.status`` "failed" with the reason, so the coordinator aborts the run with it; it then waits (bounded) for
+that abort and for the coordinator to leave, and exits non-zero. The file keeps its complete chunks.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import queue
 import signal
+import sys
 import time
 from collections import Counter
 from pathlib import Path
@@ -22,11 +28,14 @@ import zenoh
 from gridswarm import messages
 from gridswarm.config import Scenario
 from gridswarm.coordinator.metadata import run_metadata, scenario_attachment
-from gridswarm.coordinator.recorder import McapRecorder
-from gridswarm.names import RECORDER, run_keys
+from gridswarm.coordinator.recorder import McapRecorder, RecorderWriteError
+from gridswarm.messages import RECORDER_STATUS
+from gridswarm.names import COORDINATOR, RECORDER, key, run_keys
 from gridswarm.participants import Membership, expected_participants
-from gridswarm.security import transport_login
-from gridswarm.wire import Rejected, decode
+from gridswarm.security import credentials_of, transport_login
+from gridswarm.wire import Rejected, decode, encode
+
+FAIL_WAIT_S = 10.0  # at most this long for the coordinator to abort and leave once the recorder has failed
 
 
 class RecorderNode:
@@ -88,9 +97,18 @@ class RecorderNode:
     def record(self) -> None:
         """Write until the run's end is acknowledged (or the end timeout passes)."""
         self.membership.join(self.scenario.timing.join_timeout_s)
+        gone_since: float | None = None  # the coordinator's token gone (a router restart hides it for seconds)
         while self.end is None and self.stop_signal is None:
             self.drain(0.2)
             self.rec.flush_if_due()
+            if COORDINATOR in self.membership.alive.present:
+                gone_since = None
+            elif gone_since is None:
+                gone_since = time.monotonic()
+            elif time.monotonic() - gone_since > self.scenario.timing.end_timeout_s:
+                print(f"recorder: the coordinator is gone since {time.monotonic() - gone_since:.0f} s and no end "
+                      "was heard; closing the recording", file=sys.stderr, flush=True)
+                break
         if self.end is None:
             self.drain(0.0)
             return
@@ -100,6 +118,27 @@ class RecorderNode:
             self.drain(0.05)
         self.drain(0.0)
 
+    def _failure(self) -> dict[str, Any]:
+        error = self.rec.failure
+        assert error is not None
+        return {"error": str(error), "kept_messages": error.kept_messages, "lost_messages": error.lost_messages,
+                "kept_bytes": error.kept_bytes}
+
+    def fail(self, error: RecorderWriteError) -> None:
+        """Publish the failure, then wait (bounded) until the coordinator has aborted and left."""
+        body = {"state": "failed", "reason": str(error)[:500], "kept_messages": error.kept_messages,
+                "lost_messages": error.lost_messages}
+        payload = encode(RECORDER_STATUS.name, RECORDER, 0, 0.0, body)
+        credentials = credentials_of(self.scenario)
+        mac = credentials.sign(RECORDER, payload) if credentials is not None else None
+        self.session.put(key(self.scenario.run.name, RECORDER, "status"), payload, attachment=mac,
+                         congestion_control=zenoh.CongestionControl.BLOCK)
+        deadline = time.monotonic() + min(FAIL_WAIT_S, self.scenario.timing.end_timeout_s)
+        while self.stop_signal is None and time.monotonic() < deadline:
+            if self.end is not None and COORDINATOR not in self.membership.alive.present:
+                return
+            self.drain(0.05)  # the writer is closed: these are only read for the coordinator's status
+
     def report(self) -> dict[str, Any]:
         return {
             "recorded": sum(self.received.values()),
@@ -108,6 +147,7 @@ class RecorderNode:
             "end": (self.end or {}).get("state", "none"),
             "stopped_by": self.stop_signal or "",
             **{k: v for k, v in self.rec.stats().items() if k in ("rejected", "bytes")},
+            **(self._failure() if self.rec.failure is not None else {}),
         }
 
 
@@ -132,7 +172,16 @@ def run_recorder(scenario: Scenario, out: Path) -> dict[str, Any]:
         signal.signal(signal.SIGINT, stop)
         try:
             node.record()
+        except RecorderWriteError as exc:
+            print(f"recorder: {exc}; stopping the run", file=sys.stderr, flush=True)
+            node.fail(exc)
+            raise
         finally:
             report = node.report()
-            (out / "recorder.json").write_text(json.dumps(report, indent=2))
+            try:
+                (out / "recorder.json").write_text(json.dumps(report, indent=2))
+            except OSError as exc:  # the same full disk, perhaps: the report still goes to stdout/stderr
+                with contextlib.suppress(OSError):
+                    (out / "recorder.json").unlink()  # no half-written report
+                print(f"recorder: cannot write {out / 'recorder.json'}: {exc.strerror}", file=sys.stderr)
     return report

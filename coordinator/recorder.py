@@ -12,10 +12,17 @@ serialises them. A SIGTERM/SIGINT handler should best set a flag and let the mai
 `finish` itself while this thread is inside `add`, the finish is deferred to the end of that `add`. If it raises,
 the exception may land inside mcap's writer and leave it half-updated; the recorder then writes nothing more and
 `finish` only closes the file, which then reads like a killed one (state "broken": all but the open chunk).
+
+A disk that refuses a write (full, over quota, an I/O error) raises `RecorderWriteError`, which says what the file
+keeps (its complete chunks, readable with `gridswarm recover`) and how many received messages are lost; the
+recorder then writes nothing more and `finish` only closes the file.
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
+import io
 import json
 import threading
 import time
@@ -26,13 +33,15 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import IO, Any
 
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from gridswarm.wire import Rejected, decode, message_type
 
 from .recording import MSGPACK, RAW, REJECTED_SUFFIX, RecordingError
 
-__all__ = ["McapRecorder"]
+__all__ = ["McapRecorder", "RecorderWriteError"]
 
 _UINT32 = 0xFFFFFFFF
 _UINT64 = 2**64 - 1
@@ -41,6 +50,20 @@ try:
     _LIBRARY = f"gridswarm {version('gridswarm')}"
 except PackageNotFoundError:  # running from a source tree that was never installed
     _LIBRARY = "gridswarm unknown"
+
+
+class RecorderWriteError(RecordingError):
+    """The recording's file system refused a write (ENOSPC, EDQUOT, EIO …); the file keeps its complete chunks."""
+
+    def __init__(self, path: str | Path, exc: OSError, kept_bytes: int, kept_messages: int, lost_messages: int) -> None:
+        self.errno_name = errno.errorcode.get(exc.errno or 0, "EIO")
+        self.kept_bytes = kept_bytes  # bytes the file system took
+        self.kept_messages = kept_messages  # messages in the file's complete chunks
+        self.lost_messages = lost_messages  # received, but in no complete chunk
+        super().__init__(
+            path, f"cannot write ({self.errno_name}: {exc.strerror or exc}); the file keeps {kept_messages} messages "
+            f"in the complete chunks of its {kept_bytes} bytes (`gridswarm recover` reads them); {lost_messages} "
+            "received messages are lost")
 
 
 class McapRecorder:
@@ -78,6 +101,9 @@ class McapRecorder:
         self._dropped = 0  # add() after finish, or after the writer broke
         self._chunk_end = 0  # file offset after the last chunk written
         self._chunk_time = 0.0  # monotonic s of the last chunk written
+        self._added = 0  # messages handed to the writer
+        self._kept = 0  # of them, in chunks the OS has
+        self.failure: RecorderWriteError | None = None  # the write error that stopped the recording
 
     # lifecycle ------------------------------------------------------------------------------------------------
     def __enter__(self) -> McapRecorder:
@@ -101,6 +127,9 @@ class McapRecorder:
                 for name, media_type, data in self._attachments:  # create_time 0 = unknown, per the MCAP spec
                     self._writer.add_attachment(0, now, name, media_type, data)
                 self._file.flush()  # the header must be on disk before any chunk can be useful
+            except OSError as exc:
+                self._state = "broken"
+                raise self._write_failed(exc) from None
             except BaseException:
                 self._state = "broken"
                 self._file.close()
@@ -128,10 +157,13 @@ class McapRecorder:
         try:  # footer and summary only if the writer is sound; else the file ends at its last whole record
             if writer is not None:
                 writer.finish()
+                self._file.flush()
+                self._chunk_end, self._kept = self._file.tell(), self._added
                 self._state = "finished"
+        except OSError as exc:
+            raise self._write_failed(exc) from None
         finally:
-            self._chunk_end = self._file.tell()
-            self._file.close()
+            self._close_file()
 
     # writing ----------------------------------------------------------------------------------------------------
     def add(self, key: str, payload: bytes, log_time_ns: int) -> bool:
@@ -149,6 +181,7 @@ class McapRecorder:
             if writer is None:
                 self._dropped += 1
                 return False
+            self._added += 1
             try:
                 env = decode(payload)
             except Rejected as exc:
@@ -222,6 +255,9 @@ class McapRecorder:
             writer = self._writer if self._state == "open" else None
             try:
                 yield writer
+            except OSError as exc:  # the disk refused: what the file keeps is what the OS has
+                self._writer = None
+                raise self._write_failed(exc) from None
             except BaseException:
                 if writer is not None:  # an exception (or a raising signal handler) inside the writer: stop using it
                     self._writer = None
@@ -253,14 +289,48 @@ class McapRecorder:
         assert self._file is not None
         if self._file.tell() != self._chunk_end:
             self._file.flush()
-            self._chunk_end, self._chunk_time = self._file.tell(), time.monotonic()
+            self._chunk_end, self._chunk_time, self._kept = self._file.tell(), time.monotonic(), self._added
         elif time.monotonic() - self._chunk_time >= self._flush_s:
             self._flush_chunk(writer)
 
     def _flush_chunk(self, writer: Writer) -> None:
         assert self._file is not None
         writer.flush()
-        self._chunk_end, self._chunk_time = self._file.tell(), time.monotonic()
+        self._chunk_end, self._chunk_time, self._kept = self._file.tell(), time.monotonic(), self._added
+
+    def _write_failed(self, exc: OSError) -> RecorderWriteError:
+        """Close the file and remember the first write error with what the file keeps."""
+        self._close_file(quiet=True)
+        if self.failure is None:
+            size = self.path.stat().st_size
+            kept = self._kept + self._tail_messages(size)
+            self.failure = RecorderWriteError(self.path, exc, size, kept, self._added - kept)
+        return self.failure
+
+    def _tail_messages(self, size: int) -> int:
+        """Messages in whole chunks after the last chunk known to be out: the writer may have cut one more that the
+        OS took before it refused the rest (a chunk is whole iff it reads back with a valid CRC)."""
+        n = 0
+        with open(self.path, "rb") as f:
+            f.seek(self._chunk_end)
+            reader = StreamReader(io.BytesIO(f.read(size - self._chunk_end)), skip_magic=True, validate_crcs=True)
+            with contextlib.suppress(Exception):  # the first damaged or cut record ends what is kept
+                for record in reader.records:
+                    n += isinstance(record, Message)
+        return n
+
+    def _close_file(self, quiet: bool = False) -> None:
+        """Close the file; ``quiet`` after a write error, when the close's own flush of the refused bytes fails
+        again (the bytes are gone either way)."""
+        if self._file is None or self._file.closed:
+            return
+        if self._state == "open":
+            self._state = "broken"
+        if not (quiet or self.failure is not None):
+            self._file.close()
+            return
+        with contextlib.suppress(OSError):
+            self._file.close()
 
 
 def _check_metadata(path: str | Path, name: str, data: Mapping[str, str]) -> dict[str, str]:

@@ -173,8 +173,11 @@ class Converter:
             self.skipped += len(msgs)
             return
         agent, channel = parts
-        self.converted += len(msgs)
         kind = msgs[0]["type"]
+        if kind in (messages.CHECKPOINT.name, messages.RECORDER_STATUS.name):
+            self.skipped += len(msgs)  # a restart's state dump and the recorder's own failure: not series
+            return
+        self.converted += len(msgs)
         if family_of(agent) == COORD:
             for m, w in zip(msgs, wall_ns, strict=True):
                 self._coord(m, w)

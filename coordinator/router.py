@@ -8,19 +8,20 @@ from __future__ import annotations
 import signal
 import threading
 
-from gridswarm.bus import open_session
+from gridswarm.bus import Guard, open_session
 from gridswarm.config import BusConfig
 
 
 def run_router(
-    bus: BusConfig, ready: threading.Event | None = None, guard: tuple[dict, dict] | None = None
+    bus: BusConfig, ready: threading.Event | None = None, guard: Guard | tuple[dict, dict] | None = None
 ) -> None:
-    """Serve until SIGINT or SIGTERM; ``guard`` = (usrpwd, access_control) for an authenticated run."""
+    """Serve until SIGINT or SIGTERM; ``guard`` = (usrpwd, access_control[, tls]) for an authenticated run."""
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     with open_session(bus, role="router", guard=guard) as session:
-        print(f"router {session.zid()} listening on {', '.join(bus.listen or [bus.rendezvous])}", flush=True)
+        over = " over TLS" if getattr(guard, "tls", None) else ""
+        print(f"router {session.zid()} listening on {', '.join(bus.listen or [bus.rendezvous])}{over}", flush=True)
         if ready is not None:
             ready.set()
         while not stop.wait(0.2):

@@ -4,6 +4,9 @@ Default: peer mode on loopback with explicit endpoints and multicast scouting of
 router) listens on the rendezvous endpoint; every other process connects there and learns the rest by gossip.
 ``open.return_conditions`` are relaxed so `zenoh.open` returns at once instead of waiting for scouted links;
 readiness is established explicitly with liveliness tokens (see `gridswarm.runtime.join`).
+
+A `Login` or `Guard` that carries TLS settings (``security.transport = "tls"``, `gridswarm.tls`) turns every tcp
+endpoint of the session into a tls one.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import socket
 import sys
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal, NamedTuple
 
 import zenoh
 
@@ -28,8 +31,25 @@ class BusError(GridswarmError):
     pass
 
 
+class Login(NamedTuple):
+    """A session's transport identity: its usrpwd login, and its ``transport/link/tls`` settings over TLS."""
+
+    user: str
+    password: str
+    tls: dict[str, Any] | None = None
+
+
+class Guard(NamedTuple):
+    """The router's gate: who may log in (usrpwd), what each may do (access_control), its TLS listener."""
+
+    usrpwd: dict[str, Any]
+    access_control: dict[str, Any]
+    tls: dict[str, Any] | None = None
+
+
 def zenoh_config(
-    bus: BusConfig, role: Role, login: tuple[str, str] | None = None, guard: tuple[dict, dict] | None = None
+    bus: BusConfig, role: Role, login: Login | tuple[str, str] | None = None,
+    guard: Guard | tuple[dict, dict] | None = None,
 ) -> zenoh.Config:
     """Zenoh config for one participant. ``rendezvous`` listens on the rendezvous endpoint (the coordinator in
     peer mode); ``router`` is `gridswarm router`; ``member`` is everyone else."""
@@ -65,7 +85,12 @@ def zenoh_config(
     if login is not None:  # this session's transport identity
         settings["transport/auth/usrpwd"] = {"user": login[0], "password": login[1]}
     if guard is not None:  # the router: who may log in, and what each may do
-        settings["transport/auth/usrpwd"], settings["access_control"] = guard
+        settings["transport/auth/usrpwd"], settings["access_control"] = guard[0], guard[1]
+    tls = getattr(login, "tls", None) or getattr(guard, "tls", None)
+    if tls is not None:  # every link is TLS: its certificate, the run's CA
+        settings["transport/link/tls"] = tls
+        for ends in ("listen/endpoints", "connect/endpoints"):
+            settings[ends] = ["tls/" + e.removeprefix("tcp/") if e.startswith("tcp/") else e for e in settings[ends]]
     for key_path, value in settings.items():
         if mode == "client" and key_path == "listen/endpoints":
             continue
@@ -75,7 +100,8 @@ def zenoh_config(
 
 @contextlib.contextmanager
 def open_session(
-    bus: BusConfig, role: Role = "member", login: tuple[str, str] | None = None, guard: tuple[dict, dict] | None = None
+    bus: BusConfig, role: Role = "member", login: Login | tuple[str, str] | None = None,
+    guard: Guard | tuple[dict, dict] | None = None,
 ) -> Iterator[zenoh.Session]:
     """A session that is closed however the block ends. Undeclare callback subscribers before leaving the
     block (an `Agent`/`Coordinator` does): zenoh-python can hang at interpreter exit otherwise."""

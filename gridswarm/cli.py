@@ -162,7 +162,7 @@ def router(
         bus = bus.model_copy(update={"listen": listen})
     try:
         guard = None
-        if sc is not None and sc.security.transport == "usrpwd":
+        if sc is not None and sc.security.transport != "none":
             from gridswarm.security import router_auth
 
             guard = router_auth(sc)  # the run's logins and its access control
@@ -180,6 +180,7 @@ _PLUGINS = (
     "gridswarm.coordinator.cli_view",
     "gridswarm.coordinator.cli_net",
     "gridswarm.coordinator.cli_compose",
+    "gridswarm.coordinator.attack_cli",
     "gridswarm.hardware.cli_bridge",
 )
 

@@ -1,19 +1,22 @@
 """Scenario TOML → validated models, with ``--set dotted.key=value`` overrides.
 
-Errors name the file, the field path and what was expected (`ConfigError`). A device family contributes its
-own parameter model under a table of its name (``[kuramoto]``), validated here too.
+Errors name the file, the line and column, the field path and what was expected (`ConfigError`; positions from
+`gridswarm.config_locate`), or the ``--set`` a bad value came from. A device family contributes its own parameter
+model under a table of its name (``[kuramoto]``), validated here too.
 """
 
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from gridswarm.errors import ConfigError
+from gridswarm.attack_config import Attack
+from gridswarm.errors import ConfigError, UnknownFamilyError
 from gridswarm.names import check_run_id
 
 Mode = Literal["engine", "lockstep", "realtime"]
@@ -67,20 +70,52 @@ class RecordConfig(Strict):
 class SecurityConfig(Strict):
     hmac: bool = Field(False, description="sign every message with its sender's key; reject what fails")
     credentials: str | None = Field(None, description="credentials file; the launcher writes one per run")
-    transport: Literal["none", "usrpwd"] = Field(
+    transport: Literal["none", "usrpwd", "tls"] = Field(
         "none", description="usrpwd: every session logs in to the run's router, whose ACL lets each participant "
-        "put only on its own keys")
+        "put only on its own keys; tls: the same over mutual TLS with a per-run CA, each session presenting its own "
+        "certificate (multi-host runs; gridswarm.tls)")
+
+
+class ScheduledFault(Strict):
+    """A fault the launcher injects at a simulated time (gridswarm.coordinator.faults)."""
+
+    action: Literal["kill", "freeze", "router_restart"] = Field(
+        description="kill: SIGKILL the target's process (then the loss policy applies); freeze: SIGSTOP it; "
+        "router_restart: kill the run's router and start it again (client mode)")
+    t: float | None = Field(None, ge=0, description="simulated time of the fault, s")
+    t_window: tuple[float, float] | None = Field(
+        None, description="[t0, t1] s instead of t: t drawn uniformly from run.seed (a fault anywhere in 30–60 s)")
+    target: str | None = Field(None, description="agent id whose process is hit (kill, freeze); none for the router")
+    for_s: float | None = Field(
+        None, gt=0, description="wall s (a frozen lockstep run does not advance): freeze — thaw after it "
+        "(default: stay frozen); router_restart — down for it (default 1 s)")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> ScheduledFault:
+        if (self.t is None) == (self.t_window is None):
+            raise ValueError("give exactly one of t and t_window")
+        if self.t_window is not None and not 0 <= self.t_window[0] <= self.t_window[1]:
+            raise ValueError("t_window must be [t0, t1] with 0 <= t0 <= t1")
+        if (self.action == "router_restart") != (self.target is None):
+            raise ValueError("kill and freeze need a target agent id; router_restart takes none")
+        return self
 
 
 class FaultConfig(Strict):
     """What happens when an agent is lost (its liveliness token goes: process killed, frozen past its lease)."""
 
-    on_agent_lost: Literal["abort", "continue"] = Field(
-        "abort", description="abort the run, or continue: the others drop it from their coupling"
+    on_agent_lost: Literal["abort", "continue", "restart"] = Field(
+        "abort", description="abort the run; continue: the others drop it from their coupling; restart: the "
+        "launcher respawns its process, which resumes from its checkpoint (gridswarm.coordinator.restart)"
     )
     stale_after_s: float | None = Field(
         None, gt=0, description="real time: a neighbour value older than this is dropped from coupling"
     )
+    max_restarts: int = Field(3, ge=0, description="restart: respawns per process; one more loss fails the run")
+    checkpoint_every: int = Field(
+        1, ge=1, description="restart: steps between checkpoints of a process's full state; with 1 a restarted "
+        "lockstep run still equals the engine, with more it resumes from a state up to that many steps old")
+    schedule: list[ScheduledFault] = Field(default_factory=list, description="faults injected on the timeline")
 
 
 class BridgeConfig(Strict):
@@ -97,6 +132,10 @@ class LaunchConfig(Strict):
     agents_per_process: int = Field(1, ge=1, description="1: one process per agent; more: shard hosts")
     batch: bool = Field(False, description="a shard host sends one message per channel and step for all its agents")
     bridges: list[BridgeConfig] = Field(default_factory=list, description="agents that come from bridges")
+    exchange: Literal["auto", "mesh", "board"] = Field(
+        "auto", description="lockstep inputs: mesh (every agent subscribes to its neighbours: N(N-1) messages a "
+        "step all-to-all) or board (the coordinator's tick carries every coupled value: 2N); auto: board where "
+        "it applies (gridswarm.board.exchange_of)")
 
 
 class Burst(Strict):
@@ -173,6 +212,8 @@ class Scenario(Strict):
     security: SecurityConfig = SecurityConfig()
     refs: dict[str, float] = Field(default_factory=dict, description="initial references")
     timeline: list[TimelineEntry] = Field(default_factory=list)
+    attack: list[Attack] = Field(default_factory=list, description="false data injected by an attacker "
+                                 "process (gridswarm.attack_config)")
 
     source: str = Field("<memory>", exclude=True)
     text: str = Field("", exclude=True, description="the scenario as read, for the recording")
@@ -195,14 +236,14 @@ def _parse_value(text: str) -> Any:
 def apply_override(data: dict[str, Any], assignment: str) -> None:
     """Apply ``dotted.key=value`` (value in TOML syntax, or a bare string) to nested dicts."""
     if "=" not in assignment:
-        raise ConfigError("--set", [(assignment, "expected dotted.key=value")])
+        raise ConfigError("--set", [(assignment, "expected dotted.key=value", f"--set {assignment}")])
     path, _, raw = assignment.partition("=")
     keys = path.strip().split(".")
     node = data
     for k in keys[:-1]:
         child = node.setdefault(k, {})
         if not isinstance(child, dict):
-            raise ConfigError("--set", [(path, f"{k!r} is not a table")])
+            raise ConfigError("--set", [(path, f"{k!r} is not a table", f"--set {assignment}")])
         node = child
     node[keys[-1]] = _parse_value(raw.strip())
 
@@ -214,6 +255,9 @@ def _problems(exc: ValidationError, prefix: str = "") -> list[tuple[str, str]]:
         expected = err["msg"]
         if err["type"] == "extra_forbidden":
             expected = "unknown field"
+        elif err["type"] == "missing":
+            expected = "missing required field"
+            err.pop("input", None)  # the input is the enclosing table: noise
         out.append((prefix + path, f"{expected} (got {err.get('input')!r})" if "input" in err else expected))
     return out
 
@@ -225,7 +269,13 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<memory>", text: str
         raise ConfigError(source, _problems(exc)) from None
     from gridswarm.family import family  # families validate their own table
 
-    fam = family(scenario.run.family)
+    try:
+        fam = family(scenario.run.family)
+    except UnknownFamilyError as exc:
+        raise ConfigError(source, [("run.family", str(exc))]) from None
+    table = (scenario.model_extra or {}).get(scenario.run.family, {})
+    if not isinstance(table, dict):
+        raise ConfigError(source, [(scenario.run.family, f"must be a table of parameters (got {table!r})")])
     try:
         fam.Params.model_validate(scenario.family_params())
     except ValidationError as exc:
@@ -242,10 +292,17 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scena
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(str(path), [("", f"not valid TOML: {exc}")]) from None
+        at = re.search(r"\(at line (\d+), column (\d+)\)", str(exc))  # tomllib says where only in its message
+        where = f"{path}:{at[1]}:{at[2]}" if at else ""
+        raise ConfigError(str(path), [("", f"not valid TOML: {exc}", where)]) from None
     for assignment in overrides or []:
         apply_override(data, assignment)
-    return scenario_from_dict(data, source=str(path), text=text)
+    try:
+        return scenario_from_dict(data, source=str(path), text=text)
+    except ConfigError as exc:
+        from gridswarm.config_locate import placed
+
+        raise placed(exc, text, overrides or []) from None
 
 
 def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:

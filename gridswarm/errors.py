@@ -13,13 +13,14 @@ class GridswarmError(Exception):
 
 
 class ConfigError(GridswarmError):
-    """A scenario file or override does not validate."""
+    """A scenario file or override does not validate. Each problem is (field path, what is wrong, where), where
+    is ``file:line:col`` or the ``--set`` it came from (or "" if unknown); a problem may omit where."""
 
-    def __init__(self, source: str, problems: Iterable[tuple[str, str]]) -> None:
+    def __init__(self, source: str, problems: Iterable[tuple[str, str] | tuple[str, str, str]]) -> None:
         self.source = source
-        self.problems = list(problems)
+        self.problems = [(p[0], p[1], p[2] if len(p) > 2 else "") for p in problems]
         lines = [f"{source}: invalid scenario"]
-        lines += [f"  {path or '<root>'}: {what}" for path, what in self.problems]
+        lines += [f"  {where + ': ' if where else ''}{path or '<root>'}: {what}" for path, what, where in self.problems]
         super().__init__("\n".join(lines))
 
 

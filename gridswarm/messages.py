@@ -23,6 +23,8 @@ TICK = MessageType(
         "k": Field("int", lo=0, doc="step index"),
         "refs": Field("map", doc="references in force for this step"),
         "lost": Field("strs", required=False, doc="agents lost so far: drop them from coupling"),
+        "board": Field("any", required=False, doc="exchange = board: channel → the coupled values of step k-1 "
+                       "(gridswarm.board)"),
     },
     "Lockstep barrier: agents compute step k with neighbour values of step k-1.",
 )
@@ -68,5 +70,39 @@ LINKS = MessageType(
     },
     "Incoming link measurements, one entry per neighbour (delay = receive − t_pub).",
 )
+RECORDER_STATUS = MessageType(
+    "recorder.status",
+    {
+        "state": Field("str", doc="failed: the recorder cannot write and stops"),
+        "reason": Field("str", doc="what happened, naming the file and what it keeps"),
+        "kept_messages": Field("int", lo=0, doc="messages in the file's complete chunks"),
+        "lost_messages": Field("int", lo=0, doc="messages received but not written"),
+    },
+    "The recorder's own failure: the coordinator aborts the run with its reason.",
+)
+CHECKPOINT = MessageType(
+    "agent.checkpoint",
+    {
+        "ids": Field("strs", doc="the agents of the process, in row order"),
+        "x": Field("floats", doc="their full state rows after step seq, flattened"),
+    },
+    "A process's state (faults.on_agent_lost = restart), on its first agent's key: what it resumes from.",
+)
+RESUME = MessageType(
+    "coord.resume",
+    {
+        "ids": Field("strs", doc="the agents of the restarted process"),
+        "k": Field("int", lo=0, doc="the next step they publish (lockstep: the step the barrier waits for)"),
+        "since": Field("int", lo=0, doc="step of the checkpoint x"),
+        "x": Field("floats", doc="their checkpointed state rows, flattened"),
+        "refs": Field("map", doc="the references in force at step k (lockstep: tick k's)"),
+        "cols": Field("ints", lo=0, doc="population columns of the board values carried (their in-neighbours)"),
+        "fields": Field("strs", doc="'channel.field' of each block of len(cols) values"),
+        "prev": Field("floats", required=False, doc="lockstep on the mesh: the values of step k-1"),
+        "now": Field("floats", required=False, doc="the newest values (lockstep on the mesh: step k of the others)"),
+        "run": Field("any", doc="the run announcement (coord.run body) the process missed"),
+    },
+    "A restarted process rejoins a running run: its checkpoint and its neighbours' values from the board.",
+)
 
-register_all([RUN, TICK, REF, EVENT, STATUS, AGENT_STATUS, LINKS])
+register_all([RUN, TICK, REF, EVENT, STATUS, AGENT_STATUS, LINKS, RECORDER_STATUS, CHECKPOINT, RESUME])

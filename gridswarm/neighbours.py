@@ -12,13 +12,15 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
+from gridswarm.board import parse_entry
 from gridswarm.errors import StepTimeoutError
 from gridswarm.impair import Impairment
 from gridswarm.links import LinkStats, report
-from gridswarm.names import split_key
+from gridswarm.names import COORDINATOR, split_key
 from gridswarm.security import REPLAY_WINDOW, Credentials, authentic
 from gridswarm.shards import BATCH_SUFFIX, unbatch
 from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, DropCounter, Rejected
@@ -110,7 +112,8 @@ class NeighbourTable:
                 self.drops.count(source, exc.reason, exc.detail)
             return
         with self._cond:
-            if self.credentials is not None and env.seq + REPLAY_WINDOW < self._newest(source):
+            # unsigned, a forger can pick any seq, but a plain replay of old bytes is still caught here
+            if env.seq + REPLAY_WINDOW < self._newest(source):
                 self.drops.count(source, Drop.REPLAY, f"seq {env.seq}")
                 return
             for agent, values in entries:
@@ -193,6 +196,27 @@ class NeighbourTable:
                     u[f][r, j] = v
         return u, mask
 
+    def fill_from_board(self, k: int, entry: Any, dt: float) -> None:
+        """A repeated tick k with a board (the coordinator re-sends one when an agent is lost or restarts): the
+        step-(k−1) values it holds, for neighbours whose own message of k−1 never came here — the sender died with
+        it in flight to some receivers only. The same floats it sent, so lockstep stays exact. Not with emulated
+        impairments: there each receiver's fate of that message is part of the run."""
+        if self.impair is not None:
+            return
+        try:
+            seq, t_pub, values = parse_entry(entry, len(self.ids), self.fields)
+        except Rejected as exc:
+            with self._cond:
+                self.drops.count(COORDINATOR, exc.reason, exc.detail)
+            return
+        recv_ns = time.time_ns()
+        with self._cond:
+            for j in self.neighbours:
+                if seq[j] == k - 1 and k - 1 not in self._by_seq[j]:
+                    own = tuple(float(values[f][j]) for f in self.fields)
+                    self._store(j, k - 1, (k - 1) * dt, int(t_pub[j]), own, recv_ns)
+            self._cond.notify_all()
+
     def forget(self, agents: Sequence[str]) -> None:
         """Lost agents: no longer waited for, no longer coupled."""
         with self._cond:
@@ -203,6 +227,7 @@ class NeighbourTable:
                 for j in gone:
                     self._latest.pop(j, None)
                 self._usable = {p: u for p, u in self._usable.items() if p[1] not in gone}
+                self._cond.notify_all()  # a loop waiting for a lost neighbour's value goes on without it
 
     def inputs_at(self, seq: int, timeout_s: float) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """Lockstep: every in-neighbour's value of exactly ``seq`` (waiting up to ``timeout_s`` for it to

@@ -16,6 +16,7 @@ import os
 import socket
 import sys
 import threading
+import time
 from collections import Counter
 from collections.abc import Sequence
 from typing import Any
@@ -24,6 +25,7 @@ import numpy as np
 import zenoh
 
 from gridswarm import messages
+from gridswarm.board import BoardInbox, exchange_of
 from gridswarm.clock import ABORT, LockstepClock, RealtimeClock, Tick
 from gridswarm.config import Scenario
 from gridswarm.errors import GridswarmError, RunAborted
@@ -31,6 +33,7 @@ from gridswarm.family import bodies, family, impairment
 from gridswarm.names import COORDINATOR, coord_key, family_keys, key
 from gridswarm.neighbours import NeighbourTable
 from gridswarm.participants import Membership, expected_participants
+from gridswarm.resume import AgentRestart
 from gridswarm.security import authentic, credentials_of, mac_of, transport_login
 from gridswarm.shards import batch_body, batch_type, shard_index
 from gridswarm.timeline import refs_at
@@ -62,10 +65,13 @@ class Agent:
         self.batch = launch.batch and len(self.ids) > 1
         impair = impairment(scenario, self.family, self.pop)
         self.credentials = credentials_of(scenario)
-        self.tables = {
-            ch: NeighbourTable(self.pop.ids, self.pop.listens[ch][np.asarray(self.rows)], fields, mt.name, ch,
-                               drops=self.drops, batches=batches, impair=impair, rows=self.rows,
-                               credentials=self.credentials)
+        self.exchange = exchange_of(scenario, impair is not None and impair.active)
+        listens = {ch: self.pop.listens[ch][np.asarray(self.rows)] for ch in self.family.coupled}
+        self.tables: dict[str, NeighbourTable | BoardInbox] = {
+            ch: BoardInbox(self.pop.ids, listens[ch], fields, ch, self.drops, COORDINATOR)
+            if self.exchange == "board" else
+            NeighbourTable(self.pop.ids, listens[ch], fields, mt.name, ch, drops=self.drops, batches=batches,
+                           impair=impair, rows=self.rows, credentials=self.credentials)
             for ch, mt in self.family.channels.items()
             if (fields := self.family.coupled.get(ch))
         }
@@ -74,19 +80,22 @@ class Agent:
         self.steps_done = 0
         self._run_info: dict[str, Any] | None = None
         self._run_event = threading.Event()
+        self._run_over = threading.Event()  # the coordinator's end or abort: it holds every report it will get
         self._declared: list[Any] = []
         self.clock: LockstepClock | RealtimeClock | None = None
         if scenario.mode == "lockstep":
             self.clock = LockstepClock(scenario.run.steps, scenario.timing.step_timeout_s)
+        self.restart = AgentRestart(self)  # faults.on_agent_lost = "restart": checkpoints; a respawned one resumes
 
     # -- declare / undeclare -----------------------------------------------------------------------------
     def __enter__(self) -> Agent:
         s, run = self.session, self.run
         for ch, table in self.tables.items():
-            self._declared.append(s.declare_subscriber(
-                family_keys(run, self.family.name, ch),
-                lambda smp, t=table: t.on_sample(str(smp.key_expr), smp.payload.to_bytes(), mac_of(smp)),
-            ))
+            if isinstance(table, NeighbourTable):  # on the board, the coordinator's tick brings the neighbours
+                self._declared.append(s.declare_subscriber(
+                    family_keys(run, self.family.name, ch),
+                    lambda smp, t=table: t.on_sample(str(smp.key_expr), smp.payload.to_bytes(), mac_of(smp)),
+                ))
         self._declared += [
             s.declare_subscriber(coord_key(run, "tick"), self._on_tick),
             s.declare_subscriber(coord_key(run, "run"), self._on_run),
@@ -94,12 +103,18 @@ class Agent:
             s.declare_subscriber(coord_key(run, "status"), self._on_status),
         ]
         channels = [*self.family.channels, "links", "status"]
-        # lockstep cannot lose a state (the barrier would stall), so publishers wait rather than drop
-        congestion = zenoh.CongestionControl.BLOCK if self.scenario.mode == "lockstep" else None
-        self.pubs = {(a, ch): s.declare_publisher(key(run, a, ch), congestion_control=congestion)
+        # lockstep cannot lose a state (the barrier would stall), so publishers wait rather than drop; a closing
+        # report is never dropped either: on a congested link (loss turned into TCP retransmission) real time
+        # may shed states, but the coordinator waits for every report
+        block = zenoh.CongestionControl.BLOCK
+        congestion = block if self.scenario.mode == "lockstep" else None
+        self.pubs = {(a, ch): s.declare_publisher(key(run, a, ch), congestion_control=block if ch == "status"
+                                                  else congestion)
                      for a in self.ids for ch in channels}
         self._declared += list(self.pubs.values())
-        self.membership = Membership(s, run, self.ids, expected_participants(self.scenario))
+        self._declared += self.restart.declare(s)
+        self.membership = Membership(s, run, self.ids, expected_participants(self.scenario),
+                                     on_leave=self._on_leave)
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -120,8 +135,16 @@ class Agent:
         return env.body
 
     def _on_tick(self, sample: zenoh.Sample) -> None:
+        recv_ns = time.time_ns()
         body = self._coord(sample, messages.TICK.name)
         if body is not None and isinstance(self.clock, LockstepClock):
+            board = body.get("board", {})
+            for ch, table in self.tables.items():
+                if isinstance(table, BoardInbox) and body["k"] > 0:
+                    table.on_board(body["k"], board.get(ch) if isinstance(board, dict) else None, recv_ns)
+                elif board and body["k"] > 0:  # the mesh: a repeated tick brings what a lost sender never sent
+                    table.fill_from_board(body["k"], board.get(ch) if isinstance(board, dict) else None,
+                                          self.scenario.run.dt)
             lost = tuple(body.get("lost", ()))
             if lost:
                 for table in self.tables.values():
@@ -141,12 +164,18 @@ class Agent:
 
     def _on_status(self, sample: zenoh.Sample) -> None:
         body = self._coord(sample, messages.STATUS.name)
+        if body is not None and body["state"] in ("end", "abort"):
+            self._run_over.set()
         if body is not None and body["state"] == "abort":
             if isinstance(self.clock, LockstepClock):
                 self.clock.push(ABORT)
             elif isinstance(self.clock, RealtimeClock):
                 self.clock.abort()
             self._run_event.set()
+
+    def _on_leave(self, who: str, _detected_ns: int) -> None:
+        if who == COORDINATOR:  # nobody is left to acknowledge a report
+            self._run_over.set()
 
     # -- the loop ----------------------------------------------------------------------------------------
     def _put(self, agent: str, channel: str, type_: str, seq: int, t_sim: float, body: dict[str, Any]) -> None:
@@ -172,6 +201,8 @@ class Agent:
         return self._run_info
 
     def _inputs(self, k: int) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, np.ndarray]]:
+        if (resumed := self.restart.inputs(k)) is not None:  # a respawned process's first steps
+            return resumed
         u, mask = {}, {}
         lockstep = isinstance(self.clock, LockstepClock)
         for ch, table in self.tables.items():
@@ -201,13 +232,14 @@ class Agent:
         dt = self.scenario.run.dt
         clock = self.clock
         assert clock is not None, "wait_for_run() first"
-        for tick in clock:
+        for tick in self.restart.ticks(clock):
             k = tick.k
             if k > 0:
                 u, mask = self._inputs(k)
                 self.x = self.family.step(self.x, u, mask, tick.refs, self.p, (k - 1) * dt, dt)
                 if not np.all(np.isfinite(self.x)):
                     raise GridswarmError(f"{', '.join(self.ids)}: state became non-finite at step {k}")
+            self.restart.checkpoint(k)
             self._publish_state(k, k * dt)
             if k and k % LINKS_EVERY == 0:
                 self._publish_links(k, k * dt)
@@ -223,7 +255,11 @@ class Agent:
         except BaseException:
             self.report("failed")
             raise
-        return self.report("done")
+        reports = self.report("done")
+        # closing the session at once could discard a report still queued on a slow link (Zenoh does not flush
+        # on close): stay until the coordinator ends the run, which it does only once it holds every report
+        self._run_over.wait(self.scenario.timing.end_timeout_s)
+        return reports
 
     def report(self, state: str) -> list[dict[str, Any]]:
         """Publish the last link report and each agent's closing status; returns the status bodies."""

@@ -6,7 +6,10 @@ participants it must verify. A receiver rejects a message whose MAC is missing o
 are caught by seq (duplicates, and anything older than the newest seq − `REPLAY_WINDOW`).
 
 What it does not do: a receiver holds its neighbours' keys, so it could forge their messages to others.
-Transport authentication (Zenoh usrpwd / TLS) is the layer that keeps outsiders off the bus entirely.
+Transport authentication (Zenoh usrpwd / TLS) is the layer that keeps outsiders off the bus entirely:
+``security.transport = "usrpwd"`` logs every session in to the run's router; ``"tls"`` does the same over mutual
+TLS, each session presenting its own certificate of the run's CA (`gridswarm.tls`), and the router's access
+control requires both the login and the certificate's common name of each participant.
 """
 
 from __future__ import annotations
@@ -20,7 +23,9 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from gridswarm.bus import Guard, Login
 from gridswarm.errors import GridswarmError
+from gridswarm.tls import ROUTER, settings, tls_folder
 from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, Envelope, Rejected, decode
 
 if TYPE_CHECKING:
@@ -106,14 +111,21 @@ def mac_of(sample: zenoh.Sample) -> bytes | None:
     return attachment.to_bytes() if attachment is not None else None
 
 
-def transport_login(scenario: Scenario, participant: str) -> tuple[str, str] | None:
-    """(user, password) for a participant's Zenoh session when the run authenticates its transport."""
-    if scenario.security.transport != "usrpwd":
+def transport_login(scenario: Scenario, participant: str) -> Login | None:
+    """(user, password[, TLS settings]) for a participant's Zenoh session when the run authenticates its
+    transport."""
+    if scenario.security.transport == "none":
         return None
     password = _load(scenario).passwords.get(participant)
     if password is None:
         raise CredentialsError(f"no transport password for {participant} in {scenario.security.credentials}")
-    return participant, password
+    return Login(participant, password, _tls(scenario, participant))
+
+
+def _tls(scenario: Scenario, identity: str) -> dict | None:
+    if scenario.security.transport != "tls":
+        return None
+    return settings(tls_folder(str(scenario.security.credentials)), identity)
 
 
 def login_groups(scenario: Scenario) -> dict[str, list[str]]:
@@ -141,8 +153,8 @@ def access_control(scenario: Scenario, groups: dict[str, list[str]]) -> dict:
         {"id": "deliver", "permission": "allow", "flows": ["egress"],
          "messages": ["put", "liveliness_token", "reply", "declare_queryable"], "key_exprs": [f"gs/{run}/**"]},
     ]
-    subjects, policies = [{"id": "observer", "usernames": [VIEWER]}], [{"rules": ["observe", "deliver"],
-                                                                       "subjects": ["observer"]}]
+    subjects = [{"id": "observer", "usernames": [VIEWER]} | _cert_names(scenario, VIEWER)]
+    policies = [{"rules": ["observe", "deliver"], "subjects": ["observer"]}]
     for i, (user, speaks_for) in enumerate(groups.items()):
         own = [f"gs/{run}/coord/**" if who == "coord/0" else f"gs/{run}/{who}/**" for who in speaks_for]
         rules.append({"id": f"own-{i}", "permission": "allow", "flows": ["ingress"],
@@ -150,15 +162,20 @@ def access_control(scenario: Scenario, groups: dict[str, list[str]]) -> dict:
         tokens = [f"gs/{run}/{kind}/{who}" for who in speaks_for for kind in ("alive", "ready")]
         rules.append({"id": f"token-{i}", "permission": "allow", "flows": ["ingress"], "messages": ["liveliness_token"],
                       "key_exprs": tokens})
-        subjects.append({"id": f"p{i}", "usernames": [user]})
+        subjects.append({"id": f"p{i}", "usernames": [user]} | _cert_names(scenario, user))
         policies.append({"rules": ["observe", "deliver", f"own-{i}", f"token-{i}"], "subjects": [f"p{i}"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
 
 
-def router_auth(scenario: Scenario) -> tuple[dict, dict]:
-    """(usrpwd, access_control) settings of the run's router; writes the password dictionary (mode 0600) beside
-    the credentials file."""
+def _cert_names(scenario: Scenario, user: str) -> dict[str, list[str]]:
+    """Over TLS a subject must hold both the login and the certificate of its identity."""
+    return {"cert_common_names": [user]} if scenario.security.transport == "tls" else {}
+
+
+def router_auth(scenario: Scenario) -> Guard:
+    """(usrpwd, access_control, TLS listener) settings of the run's router; writes the password dictionary (mode
+    0600) beside the credentials file."""
     creds = _load(scenario)
     groups = login_groups(scenario)
     names = list(groups)
@@ -168,7 +185,7 @@ def router_auth(scenario: Scenario) -> tuple[dict, dict]:
         f.writelines(f"{p}:{creds.passwords[p]}\n" for p in [*names, VIEWER])
     router_password = secrets.token_urlsafe(18)
     usrpwd = {"user": "router", "password": router_password, "dictionary_file": str(users)}
-    return usrpwd, access_control(scenario, groups)
+    return Guard(usrpwd, access_control(scenario, groups), _tls(scenario, ROUTER))
 
 
 def authentic(

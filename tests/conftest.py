@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -44,3 +46,16 @@ def processes_mentioning(marker: str) -> list[psutil.Process]:
 @pytest.fixture
 def kuramoto() -> Path:
     return SCENARIOS / "kuramoto.toml"
+
+
+def wait_port(endpoint: str, timeout_s: float = 30) -> None:
+    """Until something accepts TCP connections on a Zenoh endpoint (``tcp/…`` or ``tls/…``)."""
+    host, _, port = endpoint.split("/", 1)[1].rpartition(":")
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            socket.create_connection((host, int(port)), timeout=0.5).close()
+            return
+        except OSError:
+            time.sleep(0.05)
+    raise AssertionError(f"nothing listens on {endpoint}")

@@ -19,12 +19,16 @@ def _victim(agents: list[psutil.Process], agent: str) -> psutil.Process:
     return next(p for p in agents if agent in p.cmdline())
 
 
-@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
-def test_sigkill_with_continue_finishes_without_the_lost_agent(tmp_path: Path, kuramoto: Path, mode: str) -> None:
+@pytest.mark.parametrize(("mode", "exchange"), [("lockstep", "board"), ("lockstep", "mesh"), ("realtime", "auto")])
+def test_sigkill_with_continue_finishes_without_the_lost_agent(
+    tmp_path: Path, kuramoto: Path, mode: str, exchange: str
+) -> None:
+    """On the mesh the victim may die having sent its last state to some receivers only: the coordinator then
+    re-sends the tick with the lost list, and the ones waiting for that state go on without it."""
     out = tmp_path / "run"
     duration = 20 if mode == "lockstep" else 8  # lockstep runs faster than real time: give the kill time to land
     proc = _run(out, kuramoto, f"run.mode={mode}", f"run.duration={duration}", "kuramoto.n=4",
-                "faults.on_agent_lost=continue", "faults.stale_after_s=0.2")
+                "faults.on_agent_lost=continue", "faults.stale_after_s=0.2", f"launch.exchange={exchange}")
     victim = _victim(_wait_for_agents(out, 4), "kuramoto/3")
     _stepping(out)
     time.sleep(0.5)

@@ -4,13 +4,13 @@ another agent's key reaches no one."""
 
 from __future__ import annotations
 
-import socket
 import threading
 import time
 from pathlib import Path
 
 import pytest
 import zenoh
+from conftest import wait_port
 
 from gridswarm.bus import BusError, open_session
 from gridswarm.coordinator.launcher import launch, resolve, with_new_credentials
@@ -24,17 +24,6 @@ AGENTS = ["kuramoto/1", "kuramoto/2", "kuramoto/3"]
 SPOOF_SEQ = 10**6
 
 
-def _wait_port(endpoint: str, timeout_s: float = 30) -> None:
-    host, _, port = endpoint.removeprefix("tcp/").rpartition(":")
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        try:
-            socket.create_connection((host, int(port)), timeout=0.5).close()
-            return
-        except OSError:
-            time.sleep(0.05)
-    raise AssertionError(f"nothing listens on {endpoint}")
-
 
 def test_logins_and_access_control(tmp_path: Path, kuramoto: Path) -> None:
     scenario = resolve(kuramoto, "realtime", ["kuramoto.n=3", "run.duration=4", "security.transport=usrpwd"])
@@ -45,7 +34,7 @@ def test_logins_and_access_control(tmp_path: Path, kuramoto: Path) -> None:
     result: dict = {}
     launcher = threading.Thread(target=lambda: result.update(launch(scenario, tmp_path)), daemon=True)
     launcher.start()
-    _wait_port(scenario.bus.rendezvous)
+    wait_port(scenario.bus.rendezvous)
     for login in (None, ("kuramoto/1", "not the password"), ("intruder", "x")):
         with pytest.raises(BusError), open_session(scenario.bus, login=login):
             pass

@@ -1,0 +1,175 @@
+"""The state board: lockstep inputs carried by the coordinator's tick instead of agent-to-agent messages.
+
+On the *mesh* every state goes to every agent that listens to it: N(N−1) deliveries a step for an all-to-all
+coupling, which costs more than HELICS or mosaik from N ≈ 16 on. On the *board* the coordinator — which receives
+every state anyway, for the barrier and the utility — puts the step-(k−1) values of the coupled fields into tick k:
+2N messages a step. Every agent is still its own process and still publishes its state (the recorder and the
+coordinator hear it); it only stops subscribing to its neighbours. The values are the very float64 the agents
+published, so lockstep stays bit-equal to the engine.
+
+Each channel's entry packs its columns as little-endian bytes (one ``np.frombuffer`` instead of validating N
+floats in Python, which matters at 10 000 agents): ``seq`` (int64, the step of each value: a lost agent's stale
+value is masked out), ``t_pub`` (int64 ns, its publisher's stamp: link delay is then agent → coordinator → agent,
+measured end to end) and ``values`` (field → float64).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Mapping, Sequence
+from typing import Any, Literal
+
+import numpy as np
+
+from gridswarm.config import Scenario
+from gridswarm.errors import ConfigError, StepTimeoutError
+from gridswarm.wire import Drop, DropCounter, Rejected
+
+Exchange = Literal["mesh", "board"]
+_WINDOW = 256  # steps of delays kept for the link percentiles (float32, listened columns only: 10 MB at 10 000)
+_KEEP = 4  # boards kept: lockstep asks for k−1 right after tick k brought it
+
+
+def exchange_of(scenario: Scenario, impaired: bool) -> Exchange:
+    """How a run's agents get their neighbours' states; the coordinator and every agent call this alike.
+
+    The board needs the lockstep barrier (in real time there is no tick to carry it) and a link layer that treats
+    every receiver alike: emulated impairments give each receiving row its own fate per message, and a real network
+    (``--net real``) impairs each agent's own link — both are properties of the mesh."""
+    wanted = scenario.launch.exchange
+    reasons = []
+    if scenario.mode != "lockstep":
+        reasons.append(f"mode is {scenario.mode}")
+    if impaired:
+        reasons.append("emulated link impairments act per receiving agent")
+    if scenario.net.mode == "real":
+        reasons.append("net.mode = 'real' impairs each agent's own links")
+    if not reasons:
+        return "mesh" if wanted == "mesh" else "board"
+    if wanted == "board":
+        raise ConfigError(scenario.source, [("launch.exchange", f"'board' needs lockstep without per-link "
+                                                                f"impairments: {'; '.join(reasons)}")])
+    return "mesh"
+
+
+def board_entry(seq: np.ndarray, t_pub: np.ndarray, values: Mapping[str, np.ndarray]) -> dict[str, Any]:
+    """One channel of a tick's board (the coordinator side)."""
+    return {
+        "seq": seq.astype("<i8").tobytes(),
+        "t_pub": t_pub.astype("<i8").tobytes(),
+        "values": {f: v.astype("<f8").tobytes() for f, v in values.items()},
+    }
+
+
+def _column(raw: Any, dtype: str, n: int, what: str) -> np.ndarray:
+    if not isinstance(raw, bytes) or len(raw) != 8 * n:
+        raise Rejected(Drop.BODY, f"board {what}: expected {8 * n} bytes")
+    return np.frombuffer(raw, dtype=dtype)
+
+
+def parse_entry(entry: Any, n: int, fields: Sequence[str]) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """One channel of a tick's board → (seq, t_pub, field → values), each (n,); raises `Rejected`."""
+    if not isinstance(entry, dict) or not isinstance(entry.get("values"), dict):
+        raise Rejected(Drop.BODY, "board entry must be a map with values")
+    seq = _column(entry.get("seq"), "<i8", n, "seq")
+    t_pub = _column(entry.get("t_pub"), "<i8", n, "t_pub")
+    values = {f: _column(entry["values"].get(f), "<f8", n, f) for f in fields}
+    if not all(np.isfinite(v).all() for v in values.values()):
+        raise Rejected(Drop.NON_FINITE, "board values")
+    return seq, t_pub, values
+
+
+class BoardInbox:
+    """What the agents of one process take from the board of one channel; the same reading interface as
+    `gridswarm.neighbours.NeighbourTable` in lockstep (``inputs_at``, ``forget``, ``link_report``)."""
+
+    def __init__(self, ids: Sequence[str], listens: np.ndarray, fields: Sequence[str], channel: str,
+                 drops: DropCounter, source: str) -> None:
+        """``listens``: (n, N) bool rows of this process's agents; ``source``: who sends the board (counted as
+        the source of a malformed one)."""
+        self.ids = list(ids)
+        self.listens = listens.astype(bool)
+        self.fields = list(fields)
+        self.channel = channel
+        self.drops = drops
+        self.source = source
+        self.received = 0
+        n_all = self.listens.shape[1]
+        self._columns = self.listens.any(axis=0)
+        self._heard = np.flatnonzero(self._columns)  # columns with link statistics
+        self._live = np.ones(n_all, dtype=bool)
+        self._boards: dict[int, tuple[dict[str, np.ndarray], np.ndarray]] = {}
+        self._cond = threading.Condition()
+        # link statistics, vectorized over columns: a board brings every neighbour's value at once
+        self._received = np.zeros(n_all, dtype=np.int64)
+        self._lost = np.zeros(n_all, dtype=np.int64)
+        self._max_seq = np.full(n_all, -1, dtype=np.int64)
+        self._delays_ms = np.zeros((_WINDOW, self._heard.size), dtype=np.float32)
+        self._delay_rows = 0
+
+    def on_board(self, k: int, entry: Any, recv_ns: int) -> None:
+        """Tick ``k``'s entry for this channel (values of step k−1). A malformed one is counted, not stored: the
+        agent then times out on that step with a clear error rather than step on a guess."""
+        try:
+            seq, t_pub, values = parse_entry(entry, len(self.ids), self.fields)
+        except Rejected as exc:
+            with self._cond:
+                self.drops.count(self.source, exc.reason, exc.detail)
+            return
+        fresh = (seq == k - 1) & self._columns
+        with self._cond:
+            if k - 1 in self._boards:
+                return  # a repeated tick (the coordinator re-sends one when an agent is lost or back)
+            self._boards[k - 1] = ({f: v[None, :].copy() for f, v in values.items()}, fresh)
+            for old in [s for s in self._boards if s < k - _KEEP]:
+                del self._boards[old]
+            self.received += int(fresh.sum())
+            new = fresh & (seq > self._max_seq)
+            gap = np.where(new & (self._max_seq >= 0), seq - self._max_seq - 1, 0)
+            self._lost += gap
+            self._max_seq = np.where(new, seq, self._max_seq)
+            self._received += fresh
+            h = self._heard
+            self._delays_ms[self._delay_rows % _WINDOW] = np.where(fresh[h], (recv_ns - t_pub[h]) / 1e6, np.nan)
+            self._delay_rows += 1
+            self._cond.notify_all()
+
+    def forget(self, agents: Sequence[str]) -> None:
+        """Lost agents: no longer coupled (their seq on the board stops at their last step anyway)."""
+        column = {a: j for j, a in enumerate(self.ids)}
+        with self._cond:
+            for a in agents:
+                if a in column:
+                    self._live[column[a]] = False
+
+    def inputs_at(self, seq: int, timeout_s: float) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """Every in-neighbour's value of step ``seq``, as tick ``seq + 1`` brought them."""
+        with self._cond:
+            if not self._cond.wait_for(lambda: seq in self._boards, timeout_s):
+                raise StepTimeoutError(seq, [f"{self.source} (board)"], timeout_s)
+            values, fresh = self._boards[seq]
+            return {f: v.copy() for f, v in values.items()}, self.listens & (fresh & self._live)[None, :]
+
+    def latest(self, stale_after_s: float | None = None) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        raise RuntimeError("the board exists only in lockstep")  # exchange_of never picks it in real time
+
+    def link_report(self, row: int = 0) -> dict[str, list]:
+        """Incoming links of the process's ``row``-th agent, in the body of an ``agent.links`` message."""
+        with self._cond:
+            slot = {int(j): c for c, j in enumerate(self._heard)}
+            names = sorted((self.ids[j], int(j)) for j in np.flatnonzero(self.listens[row]))
+            d = self._delays_ms[: min(self._delay_rows, _WINDOW)]
+            pct = []
+            for _, j in names:
+                col = d[:, slot[j]][np.isfinite(d[:, slot[j]])].astype(float)
+                pct.append((*np.percentile(col, [50, 99]), col.max()) if col.size else (0.0, 0.0, 0.0))
+            return {
+                "src": [a for a, _ in names],
+                "received": [int(self._received[j]) for _, j in names],
+                "lost": [int(self._lost[j]) for _, j in names],
+                "duplicated": [0] * len(names),  # one board per step: a duplicated tick is ignored whole
+                "reordered": [0] * len(names),
+                "delay_p50_ms": [float(p[0]) for p in pct],
+                "delay_p99_ms": [float(p[1]) for p in pct],
+                "delay_max_ms": [float(p[2]) for p in pct],
+            }

@@ -1,0 +1,105 @@
+"""The lockstep state board: the coordinator's tick carries the coupled values, and lockstep stays the engine."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import gridswarm, summary
+
+from gridswarm.board import BoardInbox, board_entry, exchange_of
+from gridswarm.config import load_scenario
+from gridswarm.coordinator.recording import iter_messages, trajectories
+from gridswarm.errors import ConfigError, StepTimeoutError
+from gridswarm.wire import DropCounter
+
+pytestmark = pytest.mark.timeout(180)
+
+SETS = ["kuramoto.n=5", "run.duration=1.5", "run.seed=3"]
+
+
+def _phases(out: Path) -> np.ndarray:
+    tr = trajectories(out / "run.mcap", "kuramoto.state", "phase")
+    return np.stack([tr[a].value for a in sorted(tr)], axis=1)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory, kuramoto: Path) -> dict[str, Path]:
+    base = tmp_path_factory.mktemp("board")
+    outs = {}
+    for name, mode, exchange in (("engine", "engine", "auto"), ("mesh", "lockstep", "mesh"),
+                                 ("board", "lockstep", "board")):
+        outs[name] = base / name
+        sets = [x for s in [*SETS, f"launch.exchange={exchange}"] for x in ("--set", s)]
+        gridswarm("run", str(kuramoto), "--mode", mode, *sets, "--out", str(outs[name]))
+    return outs
+
+
+@pytest.fixture(scope="module")
+def kuramoto() -> Path:
+    return Path(__file__).parents[1] / "scenarios" / "kuramoto.toml"
+
+
+def test_board_and_mesh_both_equal_the_engine_bit_for_bit(runs: dict[str, Path]) -> None:
+    engine = _phases(runs["engine"])
+    assert engine.shape == (151, 5)
+    for name in ("mesh", "board"):
+        assert summary(runs[name])["exchange"] == name
+        assert np.array_equal(_phases(runs[name]), engine), name
+
+
+def test_only_board_ticks_carry_every_agents_step_before(runs: dict[str, Path]) -> None:
+    def ticks(out: Path) -> list:
+        return [m.envelope.body for m in iter_messages(out / "run.mcap", topics="gs/*/coord/tick")]
+
+    assert not any("board" in t for t in ticks(runs["mesh"]))
+    board_ticks = ticks(runs["board"])
+    assert len(board_ticks) == 151 and "board" not in board_ticks[0]
+    phases = _phases(runs["board"])
+    for t in board_ticks[1:]:
+        entry = t["board"]["state"]
+        assert np.array_equal(np.frombuffer(entry["seq"], "<i8"), np.full(5, t["k"] - 1))
+        assert np.array_equal(np.frombuffer(entry["values"]["phase"], "<f8"), phases[t["k"] - 1])
+
+
+def test_the_board_is_chosen_only_where_it_applies(kuramoto: Path) -> None:
+    assert exchange_of(load_scenario(kuramoto, ["run.mode=lockstep"]), impaired=False) == "board"
+    assert exchange_of(load_scenario(kuramoto, ["run.mode=realtime"]), impaired=False) == "mesh"
+    assert exchange_of(load_scenario(kuramoto, ["run.mode=lockstep"]), impaired=True) == "mesh"
+    assert exchange_of(load_scenario(kuramoto, ["launch.exchange=mesh"]), impaired=False) == "mesh"
+    with pytest.raises(ConfigError, match=r"launch\.exchange.*mode is realtime"):
+        exchange_of(load_scenario(kuramoto, ["run.mode=realtime", "launch.exchange=board"]), impaired=False)
+    with pytest.raises(ConfigError, match="per receiving agent"):
+        exchange_of(load_scenario(kuramoto, ["launch.exchange=board"]), impaired=True)
+
+
+def _inbox(drops: DropCounter) -> BoardInbox:
+    listens = np.array([[False, True, True, False]])  # agent a/0 listens to a/1 and a/2
+    return BoardInbox([f"a/{i}" for i in range(4)], listens, ["x"], "state", drops, "coord/0")
+
+
+def test_stale_and_lost_values_are_masked_out() -> None:
+    inbox = _inbox(DropCounter())
+    seq, t_pub = np.array([4, 4, 3, 4]), np.full(4, 1_000_000)
+    inbox.on_board(5, board_entry(seq, t_pub, {"x": np.array([0.0, 1.0, 2.0, 3.0])}), recv_ns=3_000_000)
+    u, mask = inbox.inputs_at(4, timeout_s=1.0)
+    assert u["x"].tolist() == [[0.0, 1.0, 2.0, 3.0]]
+    assert mask.tolist() == [[False, True, False, False]]  # a/2's value is of step 3: not fresh
+    inbox.forget(["a/1"])
+    assert not inbox.inputs_at(4, timeout_s=1.0)[1].any()
+    report = inbox.link_report(0)
+    assert report["src"] == ["a/1", "a/2"] and report["received"] == [1, 0]
+    assert report["delay_p50_ms"] == [2.0, 0.0]
+
+
+def test_a_malformed_board_is_counted_and_the_step_times_out_clearly() -> None:
+    drops = DropCounter()
+    inbox = _inbox(drops)
+    good = board_entry(np.full(4, 0), np.zeros(4), {"x": np.zeros(4)})
+    nan = {"x": np.full(4, np.nan).tobytes()}
+    for bad in (None, {"values": {}}, {**good, "seq": b"\x00" * 3}, {**good, "values": nan}):
+        inbox.on_board(1, bad, recv_ns=0)
+    assert drops.by_reason() == {"bad_body": 3, "non_finite": 1}
+    with pytest.raises(StepTimeoutError, match="coord/0"):
+        inbox.inputs_at(0, timeout_s=0.05)

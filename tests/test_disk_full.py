@@ -1,0 +1,86 @@
+"""A full disk stops the recording with a clear error, the run aborts with that reason, and the file keeps every
+message of its complete chunks (`gridswarm recover` reads them).
+
+The disk is real: a 64 KiB tmpfs mounted for the test (root is needed; the test skips, saying so, without it).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import processes_mentioning
+
+from gridswarm.agents.kuramoto import STATE  # registers kuramoto.state
+from gridswarm.coordinator.launcher import launch, resolve
+from gridswarm.coordinator.recorder import McapRecorder, RecorderWriteError
+from gridswarm.coordinator.recover import recover
+from gridswarm.errors import ProcessFailedError
+from gridswarm.wire import encode
+
+pytestmark = pytest.mark.timeout(90)
+DISK_BYTES = 64 * 1024
+T0 = 1_700_000_000_000_000_000  # ns since the epoch
+
+
+@pytest.fixture
+def small_disk(tmp_path: Path) -> Iterator[Path]:
+    """A mounted tmpfs of `DISK_BYTES`, unmounted afterwards."""
+    mount = tmp_path / "disk"
+    mount.mkdir()
+    made = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={DISK_BYTES}", "tmpfs", str(mount)],
+                          capture_output=True, text=True, check=False)
+    if made.returncode != 0:
+        pytest.skip(f"cannot mount a small tmpfs to fill (needs root or CAP_SYS_ADMIN): {made.stderr.strip()}")
+    try:
+        yield mount
+    finally:
+        subprocess.run(["umount", "-l", str(mount)], check=False)
+
+
+def test_the_recorder_stops_at_a_full_disk_and_keeps_its_complete_chunks(small_disk: Path, tmp_path: Path) -> None:
+    path = small_disk / "run.mcap"
+    rng = np.random.default_rng(1)
+    attempts = 0
+    with McapRecorder(path, chunk_bytes=4096, flush_s=60.0) as rec, pytest.raises(RecorderWriteError) as caught:
+        for seq in range(200_000):  # far more than fits: the loop ends by the error
+            attempts += 1
+            body = {"phase": float(rng.uniform(0, 6.28)), "omega": float(rng.normal())}
+            rec.add(f"gs/r/kuramoto/{seq % 4}/state", encode(STATE.name, f"kuramoto/{seq % 4}", seq, 0.01 * seq, body),
+                    T0 + seq)
+    err = caught.value
+    text = str(err)
+    assert str(path) in text and "ENOSPC" in text and "No space left on device" in text, text
+    assert f"keeps {err.kept_messages} messages" in text, text
+    assert f"{err.lost_messages} received messages are lost" in text, text
+    assert err.kept_messages > 100 and err.kept_messages + err.lost_messages == attempts
+    assert 0 < err.kept_bytes <= path.stat().st_size <= DISK_BYTES
+    assert not rec.add("gs/r/kuramoto/0/state", encode(STATE.name, "kuramoto/0", 0, 0.0, {"phase": 1.0, "omega": 1.0}),
+                       T0)  # after the failure: dropped, counted, no second error
+    assert rec.stats()["dropped"] == 1 and rec.stats()["state"] == "broken"
+    counts = recover(path, tmp_path / "recovered.mcap")
+    assert counts["was_complete"] == 0 and counts["messages"] == err.kept_messages  # every acknowledged message
+
+
+def test_a_full_disk_aborts_the_run_and_says_why(small_disk: Path, tmp_path: Path, kuramoto: Path) -> None:
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "run.mcap").symlink_to(small_disk / "run.mcap")  # the recording's volume fills; the rest has room
+    scenario = resolve(kuramoto, "lockstep", ["kuramoto.n=4", "run.duration=6", "record.chunk_bytes=4096"])
+    with pytest.raises(ProcessFailedError):  # the first of the aborted processes to exit non-zero
+        launch(scenario, out, timeout_s=60)
+    said = (out / "logs" / "recorder.log").read_text()
+    assert f"recorder: {out / 'run.mcap'}: cannot write (ENOSPC: No space left on device)" in said, said
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["state"] == "failed" and "recorder failed" in summary["reason"], summary
+    assert "No space left on device" in summary["reason"] and str(out / "run.mcap") in summary["reason"]
+    assert summary["coordinator"]["ticks"] < scenario.run.steps  # stopped, not run to the end
+    report = json.loads((out / "recorder.json").read_text())
+    assert report["kept_messages"] > 0 and report["kept_messages"] + report["lost_messages"] <= report["recorded"]
+    counts = recover(out / "run.mcap", tmp_path / "recovered.mcap")
+    assert counts["messages"] == report["kept_messages"] and counts["attachments"] == 1  # the scenario survives
+    assert processes_mentioning(str(out)) == []
