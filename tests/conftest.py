@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 import socket
 import subprocess
 import sys
@@ -12,6 +13,12 @@ from typing import Any
 
 import psutil
 import pytest
+
+# A test run started in the background by a non-interactive shell inherits SIGINT *ignored*, and so would every
+# process the tests start — the tests that stop a swarm with SIGINT would then wait for nothing. A handler (not
+# an ignore) is reset to the default on exec, so children get the default disposition back.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"

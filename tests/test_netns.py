@@ -49,7 +49,9 @@ def test_bring_up_twice_is_one_network_and_down_twice_leaves_nothing(tmp_path: P
         lossy = p.uplink_of("kuramoto/2")
         for u in p.uplinks:
             assert _addresses(u.ns, "eth0") == [u.addr] and _addresses(p.hub, u.hub_if) == [u.hub_addr]
-            netns.connect_in(u.ns, u.hub_addr, 7000)  # over its veth to its relay listener in the hub
+            # over its veth to its relay listener in the hub; a lost SYN is retried after 1, 2, 4 s: 8 s gives the
+            # lossy uplink four tries (fails 0.2⁴ = 0.16 % of the time instead of 4 % with one retry)
+            netns.connect_in(u.ns, u.hub_addr, 7000, timeout_s=8.0 if u is lossy else 2.0)
         rules = netns.run(netns.in_ns(p.hub, "nft", "list", "table", "inet", "gridswarm")).stdout
         assert f'iifname "{lossy.hub_if}"' in rules and "< 200000" in rules and rules.count("drop") == 1
         assert set(netns.loss_counters(p.hub)) == {lossy.hub_if}
