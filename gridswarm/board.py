@@ -23,7 +23,7 @@ import numpy as np
 
 from gridswarm.config import Scenario
 from gridswarm.errors import ConfigError, StepTimeoutError
-from gridswarm.wire import Drop, DropCounter, Rejected
+from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, DropCounter, Rejected
 
 Exchange = Literal["mesh", "board"]
 _WINDOW = 256  # steps of delays kept for the link percentiles (float32, listened columns only: 10 MB at 10 000)
@@ -50,6 +50,14 @@ def exchange_of(scenario: Scenario, impaired: bool) -> Exchange:
         raise ConfigError(scenario.source, [("launch.exchange", f"'board' needs lockstep without per-link "
                                                                 f"impairments: {'; '.join(reasons)}")])
     return "mesh"
+
+
+def tick_max_bytes(n_agents: int, coupled: Mapping[str, Sequence[str]]) -> int:
+    """The largest tick an agent accepts: the wire's limit plus the board (seq, t_pub and each coupled field,
+    8 bytes per agent each): 240 kB at 10 000 agents with one field. Only the authenticated coordinator's tick
+    gets this; every other message keeps the wire's limit."""
+    per_agent = sum(8 * (2 + len(fields)) for fields in coupled.values() if fields)
+    return MAX_PAYLOAD_BYTES + n_agents * per_agent + 1024
 
 
 def board_entry(seq: np.ndarray, t_pub: np.ndarray, values: Mapping[str, np.ndarray]) -> dict[str, Any]:

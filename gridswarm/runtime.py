@@ -25,7 +25,7 @@ import numpy as np
 import zenoh
 
 from gridswarm import messages
-from gridswarm.board import BoardInbox, exchange_of
+from gridswarm.board import BoardInbox, exchange_of, tick_max_bytes
 from gridswarm.clock import ABORT, LockstepClock, RealtimeClock, Tick
 from gridswarm.config import Scenario
 from gridswarm.errors import GridswarmError, RunAborted
@@ -37,7 +37,7 @@ from gridswarm.resume import AgentRestart
 from gridswarm.security import authentic, credentials_of, mac_of, transport_login
 from gridswarm.shards import batch_body, batch_type, shard_index
 from gridswarm.timeline import refs_at
-from gridswarm.wire import Drop, DropCounter, Rejected, encode
+from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, DropCounter, Rejected, encode
 
 LINKS_EVERY = 200  # steps between link reports (and one at the end)
 
@@ -66,6 +66,8 @@ class Agent:
         impair = impairment(scenario, self.family, self.pop)
         self.credentials = credentials_of(scenario)
         self.exchange = exchange_of(scenario, impair is not None and impair.active)
+        self._tick_max_bytes = tick_max_bytes(self.pop.n, self.family.coupled) if self.exchange == "board" else \
+            MAX_PAYLOAD_BYTES
         listens = {ch: self.pop.listens[ch][np.asarray(self.rows)] for ch in self.family.coupled}
         self.tables: dict[str, NeighbourTable | BoardInbox] = {
             ch: BoardInbox(self.pop.ids, listens[ch], fields, ch, self.drops, COORDINATOR)
@@ -124,9 +126,9 @@ class Agent:
         self._declared.clear()
 
     # -- coordinator callbacks (bad input counted, never raised) -----------------------------------------
-    def _coord(self, sample: zenoh.Sample, expected: str) -> dict[str, Any] | None:
+    def _coord(self, sample: zenoh.Sample, expected: str, max_bytes: int = MAX_PAYLOAD_BYTES) -> dict[str, Any] | None:
         try:
-            env = authentic(sample.payload.to_bytes(), mac_of(sample), COORDINATOR, self.credentials)
+            env = authentic(sample.payload.to_bytes(), mac_of(sample), COORDINATOR, self.credentials, max_bytes)
             if env.type != expected:
                 raise Rejected(Drop.UNKNOWN_TYPE, env.type)
         except Rejected as exc:
@@ -136,7 +138,7 @@ class Agent:
 
     def _on_tick(self, sample: zenoh.Sample) -> None:
         recv_ns = time.time_ns()
-        body = self._coord(sample, messages.TICK.name)
+        body = self._coord(sample, messages.TICK.name, self._tick_max_bytes)
         if body is not None and isinstance(self.clock, LockstepClock):
             board = body.get("board", {})
             for ch, table in self.tables.items():

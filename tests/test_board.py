@@ -103,3 +103,18 @@ def test_a_malformed_board_is_counted_and_the_step_times_out_clearly() -> None:
     assert drops.by_reason() == {"bad_body": 3, "non_finite": 1}
     with pytest.raises(StepTimeoutError, match="coord/0"):
         inbox.inputs_at(0, timeout_s=0.05)
+
+
+def test_a_board_of_10000_agents_passes_the_agents_tick_limit_and_nothing_else_does() -> None:
+    import gridswarm.messages  # noqa: F401  (registers coord.tick)
+    from gridswarm.board import parse_entry, tick_max_bytes
+    from gridswarm.wire import MAX_PAYLOAD_BYTES, Rejected, decode, encode
+
+    n, phases = 10_000, np.random.default_rng(1).random(10_000)
+    entry = board_entry(np.full(n, 4), np.zeros(n, dtype=np.int64), {"phase": phases})
+    tick = encode("coord.tick", "coord/0", 5, 0.05, {"k": 5, "refs": {}, "board": {"state": entry}})
+    assert len(tick) > MAX_PAYLOAD_BYTES
+    with pytest.raises(Rejected, match="oversize"):
+        decode(tick)  # what every other message is held to
+    body = decode(tick, tick_max_bytes(n, {"state": ("phase",)})).body
+    assert np.array_equal(parse_entry(body["board"]["state"], n, ["phase"])[2]["phase"], phases)
