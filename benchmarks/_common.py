@@ -12,10 +12,12 @@ import importlib.metadata
 import json
 import os
 import platform
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Iterator, Sequence
@@ -141,3 +143,109 @@ class Roll:
 
     def close(self) -> None:
         self._sub.undeclare()
+
+
+# -- gridswarm runs from a benchmark (shared by peers/run.py and scale.py) ----------------------------------
+READY_LINE = "agents ready after"  # the coordinator's log line just before tick 0: stepping starts
+
+
+class SwarmSampler:
+    """Samples every descendant of this process (a launched swarm) from a thread: RSS summed over the live
+    processes (peak kept), and CPU summed over all of them, exited ones at their last sample. ``window_cpu_s``
+    is the CPU spent between the coordinator's *ready* line and its ``summary.json`` (stepping, then closing
+    reports; start-up and process exit excluded), each mark to within one sampling period."""
+
+    def __init__(self, period_s: float = 0.1) -> None:
+        self.period_s = period_s
+        self.peak_rss = 0
+        self.peak_processes = 0
+        self._cpu: dict[int, float] = {}
+        self._procs: dict[int, psutil.Process] = {}
+        self._marks: dict[str, float] = {}
+        self._log: Path | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+
+    def watch(self, coordinator_log: Path) -> SwarmSampler:
+        self._log = coordinator_log
+        self._thread.start()
+        return self
+
+    def _sample(self) -> None:
+        rss = 0
+        for child in psutil.Process().children(recursive=True):
+            proc = self._procs.setdefault(child.pid, child)  # one Process object per pid keeps cpu_times cheap
+            with contextlib.suppress(psutil.Error):
+                with proc.oneshot():
+                    t = proc.cpu_times()
+                    rss += proc.memory_info().rss
+                self._cpu[child.pid] = t.user + t.system
+        self.peak_rss = max(self.peak_rss, rss)
+        self.peak_processes = max(self.peak_processes, len(self._procs))
+        log, cpu = self._log, sum(self._cpu.values())
+        if log is None:
+            return
+        if "ready" not in self._marks and log.exists() and READY_LINE in log.read_text(errors="replace"):
+            self._marks["ready"] = cpu
+        if "ready" in self._marks and "end" not in self._marks and (log.parent.parent / "summary.json").exists():
+            self._marks["end"] = cpu
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self.period_s):
+            self._sample()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join()
+
+    @property
+    def window_cpu_s(self) -> float | None:
+        """Swarm CPU (s) of the stepping window; None if the ready line was never seen."""
+        if "ready" not in self._marks or "end" not in self._marks:
+            return None
+        return self._marks["end"] - self._marks["ready"]
+
+
+def run_scenario(path: Path, mode: str, overrides: list[str], timeout_s: float,
+                 sample: bool = False) -> dict[str, Any]:
+    """One gridswarm run through `coordinator.launcher` (resolve + launch), as `gridswarm run` does it.
+
+    Returns the coordinator's stepping wall time (``stepping_s``: first tick to the last closing report) and,
+    with ``sample``, the swarm's peak RSS and CPU over the stepping window. Fails with the coordinator's log
+    tail if the run did not end with every agent done; a passing run leaves no files behind.
+    """
+    from gridswarm.coordinator.launcher import launch, resolve
+
+    scenario = resolve(path, mode, overrides)
+    out = Path(tempfile.mkdtemp(prefix="gs-bench-"))
+    sampler = SwarmSampler().watch(out / "logs" / "coordinator.log") if sample else None
+    t0 = time.perf_counter()
+    try:
+        summary = launch(scenario, out, timeout_s=timeout_s)
+    except Exception as exc:
+        log = out / "logs" / "coordinator.log"
+        tail = "\n".join(log.read_text(errors="replace").splitlines()[-15:]) if log.exists() else ""
+        raise RuntimeError(f"gridswarm run failed ({exc}); logs kept in {out}\ncoordinator:\n{tail}") from exc
+    finally:
+        if sampler is not None:
+            sampler.stop()
+    total = time.perf_counter() - t0
+    steps = scenario.run.steps
+    bad = [a["id"] for a in summary["agents"] if a["state"] != "done" or a["steps"] != steps]
+    if summary["state"] != "done" or bad:
+        raise RuntimeError(f"gridswarm run failed: {summary['state']} {summary.get('reason', '')} "
+                           f"{bad[:5]}; see {out}")
+    shutil.rmtree(out, ignore_errors=True)
+    report: dict[str, Any] = {
+        "steps": steps, "exchange": summary.get("exchange"), "stepping_s": summary["duration_s"],
+        "ms_per_step": 1e3 * summary["duration_s"] / steps,
+        "total_s": round(total, 2), "processes": len(summary.get("processes", {})),
+        "dropped": sum(sum(a["dropped"].values()) for a in summary["agents"]),
+        "overruns": sum(a.get("overruns", 0) for a in summary["agents"]),
+    }
+    if sampler is not None:
+        cpu = sampler.window_cpu_s
+        report |= {"peak_rss_mb": round(sampler.peak_rss / 2**20, 1),
+                   "cpu_ms_per_step": None if cpu is None else round(1e3 * cpu / steps, 3)}
+    return report

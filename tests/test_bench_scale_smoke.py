@@ -1,0 +1,53 @@
+"""The scale and peer benchmarks run end to end on the gridswarm side (``--quick``; no HELICS or mosaik here)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+pytestmark = pytest.mark.timeout(150)
+
+
+def run(script: str, *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, str(BENCHMARKS / script), *args], capture_output=True, text=True,
+                          timeout=140, check=False)
+
+
+@pytest.mark.parametrize("script", ["scale.py", "peers/run.py"])
+def test_help(script: str) -> None:
+    proc = run(script, "--help")
+    assert proc.returncode == 0, proc.stderr
+    assert "--json" in proc.stdout and "--quick" in proc.stdout
+
+
+def test_scale_quick(tmp_path: Path) -> None:
+    proc = run("scale.py", "--quick", "--json", "--out-dir", str(tmp_path))
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    assert json.loads((tmp_path / "scale.json").read_text())["rows"] == report["rows"]
+    assert (tmp_path / "scale.png").read_bytes().startswith(b"\x89PNG")
+    per_agent, sharded = report["rows"]
+    assert (per_agent["n"], per_agent["processes"]) == (4, 5)  # one process per agent, plus the coordinator
+    assert (sharded["n"], sharded["processes"]) == (8, 3)  # two shard hosts
+    for row in report["rows"]:
+        for mode in ("lockstep", "realtime"):
+            figures = row[mode]
+            assert figures["cpu_ms_per_step"] > 0 and figures["peak_rss_mb"] > 20 * row["processes"]
+        assert row["lockstep"]["ms_per_step"] > 0 and 0 <= row["realtime"]["overrun_pct"] <= 100
+    (step,) = report["growth"]
+    assert any("shard hosts" in why for why in step["why"])  # the switch is explained, not left as a jump
+
+
+def test_peers_gridswarm_side_quick() -> None:
+    proc = run("peers/run.py", "--quick", "--peers", "--exchange", "default", "--json")
+    assert proc.returncode == 0, proc.stderr
+    (row,) = json.loads(proc.stdout)["results"]
+    cell = row["tools"]["gridswarm"]
+    assert row["n"] == 4 and cell["median_ms"] > 0 and not cell["failed_runs"]
+    assert cell["exchange"] in ("board", "mesh", None)
