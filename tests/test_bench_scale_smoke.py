@@ -32,6 +32,7 @@ def test_scale_quick(tmp_path: Path) -> None:
     report = json.loads(proc.stdout)
     assert json.loads((tmp_path / "scale.json").read_text())["rows"] == report["rows"]
     assert (tmp_path / "scale.png").read_bytes().startswith(b"\x89PNG")
+    assert len(report["rows"]) == 2, {"failed": report["failed"], "skipped": report["skipped"]}
     per_agent, sharded = report["rows"]
     assert (per_agent["n"], per_agent["processes"]) == (4, 5)  # one process per agent, plus the coordinator
     assert (sharded["n"], sharded["processes"]) == (8, 3)  # two shard hosts
