@@ -46,7 +46,8 @@ SHARDED = [256, 1000, 3000, 10_000]
 SHARDS = 4  # shard hosts: each holds the whole N × N population, so fewer of them hold less
 QUICK = {"per_process": [4], "sharded": [8], "shards": 2}
 RSS_PER_PROCESS_MB = 100.0  # one agent process (Python, numpy, zenoh): 99 MB measured at N = 64
-MEMORY_SHARE = 0.6  # of the memory available before a run, at most, for its swarm (the machine is shared)
+MEMORY_SHARE = 0.5  # of the memory available before a run, at most, for its swarm (the machine is shared)
+SAFETY = 1.5  # the sampler (every 0.1 s) misses start-up peaks: N = 3000 was OOM-killed at a predicted 10 GB
 REALTIME_SPEED = 1.0
 
 
@@ -138,7 +139,7 @@ def predicted_mb(last: dict[str, Any] | None, p: Point) -> float:
         return base
     last_base = RSS_PER_PROCESS_MB * last["processes"]
     grown = max(0.0, last["lockstep"]["peak_rss_mb"] - last_base) * (p.processes + 1) / last["processes"]
-    return base + grown * (p.n / last["n"]) ** 2
+    return SAFETY * (base + grown * (p.n / last["n"]) ** 2)
 
 
 def _run(mode: str, overrides: list[str], timeout_s: float, failures: list[str], log) -> dict[str, Any] | None:
@@ -233,7 +234,8 @@ def growth(rows: list[dict[str, Any]], cpus: int) -> list[dict[str, Any]]:
     return out
 
 
-def benchmark(points: list[Point], quick: bool, realtime: bool) -> dict[str, Any]:
+def benchmark(points: list[Point], quick: bool, realtime: bool, save=None) -> dict[str, Any]:
+    """The ladder; ``save(report)`` after every point, so an interrupted run keeps what it measured."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -254,6 +256,12 @@ def benchmark(points: list[Point], quick: bool, realtime: bool) -> dict[str, Any
                 bar.update(task, description=f"N = {p.n} in {p.processes} agent processes")
                 rows.append(measure(p, quick, realtime, bar.console.print))
             bar.advance(task)
+            if save is not None:
+                save(_report(env, rows, skipped))
+    return _report(env, rows, skipped)
+
+
+def _report(env: dict[str, Any], rows: list[dict[str, Any]], skipped: list[dict[str, Any]]) -> dict[str, Any]:
     measured = [r for r in rows if "lockstep" in r]
     return {"benchmark": "scale", "unit": "ms/step", "machine": env, "realtime_speed": REALTIME_SPEED,
             "rows": measured, "failed": [r for r in rows if "lockstep" not in r], "skipped": skipped,
@@ -354,10 +362,17 @@ if __name__ == "__main__":
         a.per_process, a.sharded, a.shards = QUICK["per_process"], QUICK["sharded"], QUICK["shards"]
     out_dir = a.out_dir or (Path(tempfile.mkdtemp(prefix="gs-scale-")) if a.quick else HERE)
 
-    report = benchmark(ladder(a.per_process, a.sharded, a.shards, a.max_processes), a.quick, not a.no_realtime)
-    report["png"], report["json"] = str(out_dir / "scale.png"), str(out_dir / "scale.json")
-    plot(report, Path(report["png"]))
-    Path(report["json"]).write_text(json.dumps(report, indent=1))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    png, json_path = out_dir / "scale.png", out_dir / "scale.json"
+
+    def save(rep: dict[str, Any]) -> None:
+        rep |= {"png": str(png), "json": str(json_path)}
+        json_path.write_text(json.dumps(rep, indent=1))
+        if rep["rows"]:
+            plot(rep, png)
+
+    report = benchmark(ladder(a.per_process, a.sharded, a.shards, a.max_processes), a.quick, not a.no_realtime, save)
+    save(report)
     if a.json:
         print(json.dumps(report))
     else:
