@@ -75,16 +75,16 @@ class Workload:
         return x
 
 
-def overrides(n: int, steps: int, dt: float, record: bool, exchange: str = "auto") -> list[str]:
+def overrides(n: int, steps: int, dt: float, record: bool, exchange: str = "auto", sched: str = "auto") -> list[str]:
     return [f"kuramoto.n={n}", f"run.duration={steps * dt!r}", f"record.enabled={str(record).lower()}",
-            f"launch.exchange={exchange}"]
+            f"launch.exchange={exchange}", f"launch.sched={sched}"]
 
 
 # -- framework -----------------------------------------------------------------------------------------------
-def run_framework(n: int, steps: int, dt: float, record: bool, exchange: str) -> dict[str, Any]:
+def run_framework(n: int, steps: int, dt: float, record: bool, exchange: str, sched: str) -> dict[str, Any]:
     from gridswarm.coordinator.launcher import launch, resolve
 
-    scenario = resolve(SCENARIO, "lockstep", overrides(n, steps, dt, record, exchange))
+    scenario = resolve(SCENARIO, "lockstep", overrides(n, steps, dt, record, exchange, sched))
     assert scenario.run.steps == steps
     out = Path(tempfile.mkdtemp(prefix=f"gs-bench-{n}-"))
     t0 = time.perf_counter()
@@ -169,7 +169,7 @@ def run_floor(w: Workload, exchange: str) -> dict[str, Any]:
 
 # -- the benchmark -------------------------------------------------------------------------------------------
 def benchmark(sizes: list[int], steps: dict[int, int], record: bool, repeats: dict[int, int], exchange: str,
-              log) -> dict[str, Any]:
+              sched: str, log) -> dict[str, Any]:
     env, results = machine(), []
     dt = load_scenario(SCENARIO).run.dt
     for n in sizes:
@@ -182,11 +182,11 @@ def benchmark(sizes: list[int], steps: dict[int, int], record: bool, repeats: di
                 floors[design].append(run_floor(w, design))
                 log(f"N={n} run {r + 1}/{repeat}: {design} floor {floors[design][-1]['ms_per_step']:.2f} ms/step")
             try:
-                frames.append(run_framework(n, w.steps, w.dt, record, exchange))
+                frames.append(run_framework(n, w.steps, w.dt, record, exchange, sched))
             except RuntimeError as exc:  # not a figure; counted and shown, then one more try
                 failures.append(str(exc).splitlines()[0])
                 log(f"N={n}: gridswarm run failed, retrying once: {failures[-1]}")
-                frames.append(run_framework(n, w.steps, w.dt, record, exchange))
+                frames.append(run_framework(n, w.steps, w.dt, record, exchange, sched))
             log(f"N={n} run {r + 1}/{repeat}: gridswarm ({frames[-1]['exchange']}) "
                 f"{frames[-1]['ms_per_step']:.2f} ms/step")
         # the floor of the design gridswarm ran: the board is a hub, the mesh a mesh
@@ -210,7 +210,8 @@ def benchmark(sizes: list[int], steps: dict[int, int], record: bool, repeats: di
             "wall_s": round(sum(f["total_s"] for f in frames + floors["hub"] + floors["mesh"]), 1),
         })
     return {
-        "benchmark": "lockstep", "unit": "ms/step", "goal": f"framework/floor <= {GOAL}", "recorder": record,
+        "benchmark": "lockstep", "unit": "ms/step", "sched": sched, "goal": f"framework/floor <= {GOAL}",
+        "recorder": record,
         "statistic": "min over interleaved runs (median_ratio also given)", "machine": env, "results": results,
         "ratios": {str(r["n"]): r["ratio"] for r in results},
     }
@@ -247,6 +248,8 @@ if __name__ == "__main__":
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     ap.add_argument("--exchange", choices=["auto", "board", "mesh"], default="auto",
                     help="gridswarm's lockstep exchange (launch.exchange; auto = the board)")
+    ap.add_argument("--sched", choices=["auto", "normal"], default="auto",
+                    help="gridswarm's CPU scheduling (launch.sched; auto = SCHED_BATCH in lockstep)")
     a = ap.parse_args()
     sizes = [4] if a.quick else a.sizes
     n_steps = {n: a.steps or (30 if a.quick else STEPS.get(n, 300)) for n in sizes}
@@ -257,7 +260,7 @@ if __name__ == "__main__":
         if not quiet:
             print(text, file=sys.stderr, flush=True)
 
-    report = benchmark(sizes, n_steps, a.record, repeats, a.exchange, log)
+    report = benchmark(sizes, n_steps, a.record, repeats, a.exchange, a.sched, log)
     if a.json:
         print(json.dumps(report))
     else:

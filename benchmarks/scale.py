@@ -36,7 +36,6 @@ from lockstep import SCENARIO
 from lockstep import overrides as base_overrides
 
 from gridswarm.agents.kuramoto import rk4_step
-from gridswarm.config import LaunchConfig
 from gridswarm.names import agent_id
 from gridswarm.shards import batch_body
 from gridswarm.wire import MAX_PAYLOAD_BYTES
@@ -74,8 +73,8 @@ class Point:
 
 def steps_for(n: int, quick: bool) -> tuple[int, int]:
     """(lockstep, real-time) steps: a few seconds of stepping per run from 4 to 10 000 agents."""
-    if quick:
-        return 30, 50
+    if quick:  # lockstep long enough (≈ 0.5 s even on the board) to span several samples of the CPU sampler
+        return 200, 50
     if n <= 64:  # real time on the mesh falls behind from N ≈ 32 (N(N − 1) messages every 10 ms): fewer steps
         return 300, 300 if n <= 16 else 100
     if n <= 256:
@@ -104,7 +103,7 @@ def _fits(size: int) -> bool:
 
 def sharded_point(n: int, shards: int) -> Point:
     """N in at least ``shards`` shard hosts, with as many more as a shard's batch message needs to stay under the
-    wire's size limit; on the mesh where a board tick (24 B per agent) would exceed it."""
+    wire's size limit."""
     asked = shards
     while True:
         size = math.ceil(n / shards)
@@ -116,11 +115,7 @@ def sharded_point(n: int, shards: int) -> Point:
     why = [f"{shards} shard hosts of {size} agents, batched"]
     if shards > asked:
         why.append(f"more than {asked}: a batch must stay under the wire's {MAX_PAYLOAD_BYTES // 1024} KiB")
-    exchange = None
-    if "exchange" in LaunchConfig.model_fields and not _fits(24 * n):
-        exchange = "mesh"
-        why.append(f"mesh: a board tick of {24 * n / 1024:.0f} KiB would exceed the wire's limit")
-    return Point(n, size, exchange, "; ".join(why))
+    return Point(n, size, None, "; ".join(why))  # the board's tick is not held to the wire's limit (tick_max_bytes)
 
 
 def ladder(per_process: list[int], sharded: list[int], shards: int, max_processes: int) -> list[Point]:
@@ -175,7 +170,9 @@ def _figures(mode: str, p: Point, steps: int, quick: bool, failures: list[str], 
         cpu = (last["cpu_ms_per_step"] * 2 * steps - first["cpu_ms_per_step"] * steps) / steps
         overruns = (last["overruns"] - first["overruns"]) / steps
     if wall <= 0 or cpu <= 0:
-        failures.append(f"{mode}: the 2·steps run was not slower than the steps run (noise): no figure")
+        why = ("the 2·steps run was not slower than the steps run (noise)" if len(got) > 1 else
+               "the stepping window was shorter than the CPU sampler's period")
+        failures.append(f"{mode}: {why}: no figure")
         return None
     return {"steps": counts, "method": "one run" if len(got) == 1 else "difference of two runs",
             "exchange": first["exchange"], "ms_per_step": round(wall, 3), "cpu_ms_per_step": round(cpu, 3),

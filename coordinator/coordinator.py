@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from gridswarm import messages
+from gridswarm import messages, sched
 from gridswarm.board import board_entry, exchange_of
 from gridswarm.config import Scenario
 from gridswarm.coordinator.restart import Restarts
@@ -422,6 +422,7 @@ def run_coordinator(scenario: Scenario, out: Path | None) -> dict[str, Any]:
     from gridswarm.bus import open_session
     from gridswarm.claims import ClaimServer
 
+    print(f"coordinator: {sched.apply(scenario)} CPU scheduling", flush=True)
     role = "rendezvous" if scenario.bus.mode == "peer" else "member"
     with (
         open_session(scenario.bus, role, login=transport_login(scenario, COORDINATOR)) as session,

@@ -38,6 +38,13 @@ class LockstepClock:
     def push(self, tick: Tick) -> None:
         self._ticks.put(tick)
 
+    def try_get(self) -> Tick | None:
+        """The next queued tick, or None at once (`gridswarm.tickstep` drains what came before it was armed)."""
+        try:
+            return self._ticks.get_nowait()
+        except queue.Empty:
+            return None
+
     def __iter__(self):
         expected = 0
         while expected <= self.steps:

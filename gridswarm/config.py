@@ -136,6 +136,9 @@ class LaunchConfig(Strict):
         "auto", description="lockstep inputs: mesh (every agent subscribes to its neighbours: N(N-1) messages a "
         "step all-to-all) or board (the coordinator's tick carries every coupled value: 2N); auto: board where "
         "it applies (gridswarm.board.exchange_of)")
+    sched: Literal["auto", "normal"] = Field(
+        "auto", description="CPU scheduling of agents and coordinator: auto = SCHED_BATCH in lockstep (no wake-up "
+        "preemption; gridswarm.sched), the default policy in real time; normal: the default policy always")
 
 
 class Burst(Strict):

@@ -10,9 +10,9 @@ import numpy as np
 
 def adjacency(n: int, kind: str, edges: Iterable[tuple[int, int]] = ()) -> np.ndarray:
     """(n, n) bool adjacency without self-loops; ``edges`` are 1-based undirected pairs for kind 'edges'."""
-    if kind == "all":
-        graph = nx.complete_graph(n)
-    elif kind == "ring":
+    if kind == "all":  # directly: networkx would build n(n−1)/2 edge objects (930 MB at n = 3 000)
+        return ~np.eye(n, dtype=bool)
+    if kind == "ring":
         graph = nx.cycle_graph(n)
     elif kind == "edges":
         graph = nx.Graph()

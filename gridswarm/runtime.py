@@ -8,6 +8,9 @@ Evaluation order of one step (written down once):
   2. read inputs per channel (lockstep: every in-neighbour's value of step k−1; real time: the newest heard);
   3. ``x ← family.step(x, inputs, refs, params, t_{k−1}, dt)`` — step 0 publishes the initial state;
   4. publish every channel of every agent with ``seq = k`` and ``t_sim = k·dt``.
+
+On the state board the tick brings every input with it, so the step runs in the tick's callback
+(`gridswarm.tickstep`); on the mesh, in real time and in a resumed process, the main thread runs it.
 """
 
 from __future__ import annotations
@@ -24,11 +27,11 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from gridswarm import messages
+from gridswarm import messages, sched
 from gridswarm.board import BoardInbox, exchange_of, tick_max_bytes
 from gridswarm.clock import ABORT, LockstepClock, RealtimeClock, Tick
 from gridswarm.config import Scenario
-from gridswarm.errors import GridswarmError, RunAborted
+from gridswarm.errors import GridswarmError, RunAborted, StepTimeoutError
 from gridswarm.family import bodies, family, impairment
 from gridswarm.names import COORDINATOR, coord_key, family_keys, key
 from gridswarm.neighbours import NeighbourTable
@@ -36,6 +39,7 @@ from gridswarm.participants import Membership, expected_participants
 from gridswarm.resume import AgentRestart
 from gridswarm.security import authentic, credentials_of, mac_of, transport_login
 from gridswarm.shards import batch_body, batch_type, shard_index
+from gridswarm.tickstep import TickStepper
 from gridswarm.timeline import refs_at
 from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, DropCounter, Rejected, encode
 
@@ -85,8 +89,11 @@ class Agent:
         self._run_over = threading.Event()  # the coordinator's end or abort: it holds every report it will get
         self._declared: list[Any] = []
         self.clock: LockstepClock | RealtimeClock | None = None
+        self.stepper: TickStepper | None = None  # the board: steps run in the tick callback
         if scenario.mode == "lockstep":
             self.clock = LockstepClock(scenario.run.steps, scenario.timing.step_timeout_s)
+            if self.exchange == "board":
+                self.stepper = TickStepper(self.clock, self._advance_now, COORDINATOR)
         self.restart = AgentRestart(self)  # faults.on_agent_lost = "restart": checkpoints; a respawned one resumes
 
     # -- declare / undeclare -----------------------------------------------------------------------------
@@ -151,7 +158,9 @@ class Agent:
             if lost:
                 for table in self.tables.values():
                     table.forget(lost)
-            self.clock.push(Tick(body["k"], body["refs"]))
+            tick = Tick(body["k"], body["refs"])
+            if self.stepper is None or not self.stepper.offer(tick):
+                self.clock.push(tick)
 
     def _on_run(self, sample: zenoh.Sample) -> None:
         body = self._coord(sample, messages.RUN.name)
@@ -171,6 +180,8 @@ class Agent:
         if body is not None and body["state"] == "abort":
             if isinstance(self.clock, LockstepClock):
                 self.clock.push(ABORT)
+                if self.stepper is not None:
+                    self.stepper.abort()
             elif isinstance(self.clock, RealtimeClock):
                 self.clock.abort()
             self._run_event.set()
@@ -202,15 +213,14 @@ class Agent:
             self.clock.set_refs(refs_at(self.scenario, 0.0))
         return self._run_info
 
-    def _inputs(self, k: int) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, np.ndarray]]:
+    def _inputs(self, k: int, wait_s: float) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, np.ndarray]]:
         if (resumed := self.restart.inputs(k)) is not None:  # a respawned process's first steps
             return resumed
         u, mask = {}, {}
         lockstep = isinstance(self.clock, LockstepClock)
         for ch, table in self.tables.items():
             u[ch], mask[ch] = (
-                table.inputs_at(k - 1, self.scenario.timing.step_timeout_s) if lockstep
-                else table.latest(self.scenario.faults.stale_after_s)
+                table.inputs_at(k - 1, wait_s) if lockstep else table.latest(self.scenario.faults.stale_after_s)
             )
         return u, mask
 
@@ -230,22 +240,36 @@ class Agent:
             for row, a in enumerate(self.ids):
                 self._put(a, "links", messages.LINKS.name, seq, t_sim, {**table.link_report(row), "channel": ch})
 
+    def _advance(self, tick: Tick, wait_s: float) -> None:
+        """One step: inputs of step k−1 (waiting up to ``wait_s`` for them), the model, the states of step k."""
+        k, dt = tick.k, self.scenario.run.dt
+        if k > 0:
+            u, mask = self._inputs(k, wait_s)
+            self.x = self.family.step(self.x, u, mask, tick.refs, self.p, (k - 1) * dt, dt)
+            if not np.all(np.isfinite(self.x)):
+                raise GridswarmError(f"{', '.join(self.ids)}: state became non-finite at step {k}")
+        self.restart.checkpoint(k)
+        self._publish_state(k, k * dt)
+        if k and k % LINKS_EVERY == 0:
+            self._publish_links(k, k * dt)
+        self.steps_done = k
+
+    def _advance_now(self, tick: Tick) -> bool:
+        """The tick callback's step (`TickStepper`): False, not a wait, when its board was malformed."""
+        try:
+            self._advance(tick, 0.0)
+        except StepTimeoutError:
+            return False
+        return True
+
     def loop(self) -> None:
-        dt = self.scenario.run.dt
         clock = self.clock
         assert clock is not None, "wait_for_run() first"
-        for tick in self.restart.ticks(clock):
-            k = tick.k
-            if k > 0:
-                u, mask = self._inputs(k)
-                self.x = self.family.step(self.x, u, mask, tick.refs, self.p, (k - 1) * dt, dt)
-                if not np.all(np.isfinite(self.x)):
-                    raise GridswarmError(f"{', '.join(self.ids)}: state became non-finite at step {k}")
-            self.restart.checkpoint(k)
-            self._publish_state(k, k * dt)
-            if k and k % LINKS_EVERY == 0:
-                self._publish_links(k, k * dt)
-            self.steps_done = k
+        if self.stepper is not None and self.restart.k is None and clock is self.stepper.clock:
+            self.stepper.run()
+            return
+        for tick in self.restart.ticks(clock):  # the mesh, real time, a resumed process
+            self._advance(tick, self.scenario.timing.step_timeout_s)
             clock.done()
 
     def run_to_end(self) -> list[dict[str, Any]]:
@@ -287,6 +311,7 @@ def run_agent(scenario: Scenario, agent_ids: Sequence[str]) -> list[dict[str, An
     """Program of one agent process: open, declare, join, loop, report, close. Raises on failure."""
     from gridswarm.bus import open_session
 
+    sched.apply(scenario)
     login = transport_login(scenario, agent_ids[0])
     with open_session(scenario.bus, login=login) as session, Agent(session, scenario, agent_ids) as agent:
         return agent.run_to_end()
