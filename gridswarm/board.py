@@ -114,6 +114,9 @@ class BoardInbox:
         self._max_seq = np.full(n_all, -1, dtype=np.int64)
         self._delays_ms = np.zeros((_WINDOW, self._heard.size), dtype=np.float32)
         self._delay_rows = 0
+        self._names = np.array(self.ids, dtype=object)
+        self._by_name = np.argsort(self._names)  # link reports list sources in order of agent id, as the mesh does
+        self._stats: tuple[int, dict[str, np.ndarray]] | None = None
 
     def on_board(self, k: int, entry: Any, recv_ns: int) -> None:
         """Tick ``k``'s entry for this channel (values of step k−1). A malformed one is counted, not stored: the
@@ -162,22 +165,33 @@ class BoardInbox:
         raise RuntimeError("the board exists only in lockstep")  # exchange_of never picks it in real time
 
     def link_report(self, row: int = 0) -> dict[str, list]:
-        """Incoming links of the process's ``row``-th agent, in the body of an ``agent.links`` message."""
+        """Incoming links of the process's ``row``-th agent, in the body of an ``agent.links`` message. On the board
+        every row of a process hears a column alike, so the percentiles are taken once per report for all columns
+        (a shard host of 2 500 rows at N = 10 000 would otherwise take 25 M of them)."""
         with self._cond:
-            slot = {int(j): c for c, j in enumerate(self._heard)}
-            names = sorted((self.ids[j], int(j)) for j in np.flatnonzero(self.listens[row]))
-            d = self._delays_ms[: min(self._delay_rows, _WINDOW)]
-            pct = []
-            for _, j in names:
-                col = d[:, slot[j]][np.isfinite(d[:, slot[j]])].astype(float)
-                pct.append((*np.percentile(col, [50, 99]), col.max()) if col.size else (0.0, 0.0, 0.0))
+            stats = self._column_stats()
+            cols = self._by_name[self.listens[row][self._by_name]]  # listened columns, in order of agent id
             return {
-                "src": [a for a, _ in names],
-                "received": [int(self._received[j]) for _, j in names],
-                "lost": [int(self._lost[j]) for _, j in names],
-                "duplicated": [0] * len(names),  # one board per step: a duplicated tick is ignored whole
-                "reordered": [0] * len(names),
-                "delay_p50_ms": [float(p[0]) for p in pct],
-                "delay_p99_ms": [float(p[1]) for p in pct],
-                "delay_max_ms": [float(p[2]) for p in pct],
+                "src": self._names[cols].tolist(),
+                "received": self._received[cols].tolist(),
+                "lost": self._lost[cols].tolist(),
+                "duplicated": [0] * cols.size,  # one board per step: a duplicated tick is ignored whole
+                "reordered": [0] * cols.size,
+                **{k: v[cols].tolist() for k, v in stats.items()},
             }
+
+    def _column_stats(self) -> dict[str, np.ndarray]:
+        """Delay p50 / p99 / max (ms) of every column over the window, cached until the next board; 0 where none."""
+        if self._stats is not None and self._stats[0] == self._delay_rows:
+            return self._stats[1]
+        n_all = self.listens.shape[1]
+        stats = {k: np.zeros(n_all) for k in ("delay_p50_ms", "delay_p99_ms", "delay_max_ms")}
+        d = self._delays_ms[: min(self._delay_rows, _WINDOW)].astype(float)
+        seen = np.isfinite(d).any(axis=0) if d.size else np.zeros(self._heard.size, dtype=bool)
+        if seen.any():
+            d = d[:, seen]
+            p50, p99 = np.nanpercentile(d, [50, 99], axis=0)
+            for k, v in zip(stats, (p50, p99, np.nanmax(d, axis=0)), strict=True):
+                stats[k][self._heard[seen]] = v
+        self._stats = (self._delay_rows, stats)
+        return stats
