@@ -45,6 +45,16 @@ class LockstepClock:
         except queue.Empty:
             return None
 
+    @staticmethod
+    def due(tick: Tick, expected: int) -> bool:
+        """Whether ``tick`` is the one to step now: False for a repeated one; raises `RunAborted` for an abort or
+        a tick ahead of ``expected`` (shared by this iterator and `gridswarm.tickstep`)."""
+        if tick is ABORT:
+            raise RunAborted("the coordinator aborted the run")
+        if tick.k > expected:
+            raise RunAborted(f"tick {tick.k} arrived while waiting for tick {expected}")
+        return tick.k == expected
+
     def __iter__(self):
         expected = 0
         while expected <= self.steps:
@@ -52,14 +62,9 @@ class LockstepClock:
                 tick = self._ticks.get(timeout=self.timeout_s)
             except queue.Empty:
                 raise StepTimeoutError(expected, ["coord/0 (tick)"], self.timeout_s) from None
-            if tick is ABORT:
-                raise RunAborted("the coordinator aborted the run")
-            if tick.k < expected:
-                continue  # a repeated tick
-            if tick.k > expected:
-                raise RunAborted(f"tick {tick.k} arrived while waiting for tick {expected}")
-            yield tick
-            expected += 1
+            if self.due(tick, expected):
+                yield tick
+                expected += 1
 
     def done(self) -> None:
         """Lockstep needs no bookkeeping after a step; kept so both clocks share one loop."""

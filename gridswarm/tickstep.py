@@ -15,7 +15,7 @@ import threading
 import time
 from collections.abc import Callable
 
-from gridswarm.clock import ABORT, LockstepClock, Tick
+from gridswarm.clock import LockstepClock, Tick
 from gridswarm.errors import RunAborted, StepTimeoutError
 
 
@@ -30,8 +30,7 @@ class TickStepper:
         self.expected = 0
         self._armed = False
         self._starved = False  # the due tick came, without its inputs
-        self._error: BaseException | None = None
-        self._aborted = False
+        self._error: BaseException | None = None  # an abort, a tick ahead, or what a step raised
         self._progress_s = time.monotonic()
         self._cond = threading.Condition()
 
@@ -45,28 +44,25 @@ class TickStepper:
 
     def abort(self) -> None:
         with self._cond:
-            self._aborted = True
+            self._error = self._error or RunAborted("the coordinator aborted the run")
             self._cond.notify_all()
 
     def _take(self, tick: Tick) -> None:
-        if tick is ABORT:
-            self._aborted = True
-        elif self._error is not None or tick.k < self.expected or self.expected > self.clock.steps:
-            return  # a repeated tick, or the run is already over for this process
-        elif tick.k > self.expected:
-            self._error = RunAborted(f"tick {tick.k} arrived while waiting for tick {self.expected}")
+        if self._error is not None or self.expected > self.clock.steps:
+            return  # the run is already over for this process
+        try:
+            if not self.clock.due(tick, self.expected):
+                return  # a repeated tick
+            stepped = self.advance(tick)
+        except BaseException as exc:  # an abort, a tick ahead, a failed step: raised again in the main thread
+            self._error = exc
         else:
-            try:
-                stepped = self.advance(tick)
-            except BaseException as exc:  # raised again in the main thread, which reports "failed"
-                self._error = exc
-            else:
-                self._starved = not stepped
-                if stepped:
-                    self.expected += 1
-                    self._progress_s = time.monotonic()
-                    if self.expected <= self.clock.steps:
-                        return  # the watcher wakes for the end, an error or an abort, not every step
+            self._starved = not stepped
+            if stepped:
+                self.expected += 1
+                self._progress_s = time.monotonic()
+                if self.expected <= self.clock.steps:
+                    return  # the watcher wakes for the end, an error or an abort, not every step
         self._cond.notify_all()
 
     def run(self) -> None:
@@ -80,8 +76,6 @@ class TickStepper:
             while True:
                 if self._error is not None:
                     raise self._error
-                if self._aborted:
-                    raise RunAborted("the coordinator aborted the run")
                 if self.expected > self.clock.steps:
                     return
                 left = self._progress_s + timeout_s - time.monotonic()

@@ -1,4 +1,5 @@
-"""The benchmarks run end to end (``--quick``) and print one JSON object with their figures and ratios."""
+"""The benchmarks run end to end (``--quick``) and print one JSON object with their figures and ratios (the peer
+benchmark on its gridswarm side only: no HELICS or mosaik here)."""
 
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ def run(script: str, *args: str) -> subprocess.CompletedProcess[str]:
                           timeout=170, check=False)
 
 
-@pytest.mark.parametrize("script", ["lockstep.py", "messaging.py"])
+@pytest.mark.parametrize("script", ["lockstep.py", "messaging.py", "scale.py", "peers/run.py"])
 def test_help(script: str) -> None:
     proc = run(script, "--help")
     assert proc.returncode == 0, proc.stderr
@@ -45,3 +46,31 @@ def test_messaging_quick() -> None:
     assert report["bare"]["msg_per_s"] > 0 and report["gridswarm"]["msg_per_s"] > 0
     assert 0 < report["ratio"] == pytest.approx(report["gridswarm"]["msg_per_s"] / report["bare"]["msg_per_s"],
                                                 rel=1e-2)
+
+
+def test_scale_quick(tmp_path: Path) -> None:
+    proc = run("scale.py", "--quick", "--json", "--out-dir", str(tmp_path))
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    assert json.loads((tmp_path / "scale.json").read_text())["rows"] == report["rows"]
+    assert (tmp_path / "scale.png").read_bytes().startswith(b"\x89PNG")
+    assert len(report["rows"]) == 2, {"failed": report["failed"], "skipped": report["skipped"]}
+    per_agent, sharded = report["rows"]
+    assert (per_agent["n"], per_agent["processes"]) == (4, 5)  # one process per agent, plus the coordinator
+    assert (sharded["n"], sharded["processes"]) == (8, 3)  # two shard hosts
+    for row in report["rows"]:
+        for mode in ("lockstep", "realtime"):
+            figures = row[mode]
+            assert figures["cpu_ms_per_step"] > 0 and figures["peak_rss_mb"] > 20 * row["processes"]
+        assert row["lockstep"]["ms_per_step"] > 0 and 0 <= row["realtime"]["overrun_pct"] <= 100
+    (step,) = report["growth"]
+    assert any("shard hosts" in why for why in step["why"])  # the switch is explained, not left as a jump
+
+
+def test_peers_gridswarm_side_quick() -> None:
+    proc = run("peers/run.py", "--quick", "--peers", "--exchange", "default", "--json")
+    assert proc.returncode == 0, proc.stderr
+    (row,) = json.loads(proc.stdout)["results"]
+    cell = row["tools"]["gridswarm"]
+    assert row["n"] == 4 and cell["median_ms"] > 0 and not cell["failed_runs"]
+    assert cell["exchange"] in ("board", "mesh", None)
