@@ -113,7 +113,7 @@ class KuramotoFamily:
 
     def metrics(self, scenario, mcap) -> dict[str, float]:
         """From the recording: order parameter at the end and averaged over the last tenth of the run."""
-        from gridswarm.coordinator.recording import trajectories
+        from gridswarm.coordinator.record.reader import trajectories
 
         tr = trajectories(mcap, STATE.name, "phase")
         phases = np.stack([tr[a].value for a in sorted(tr)], axis=1)

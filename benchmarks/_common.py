@@ -215,7 +215,7 @@ def run_scenario(path: Path, mode: str, overrides: list[str], timeout_s: float,
     with ``sample``, the swarm's peak RSS and CPU over the stepping window. Fails with the coordinator's log
     tail if the run did not end with every agent done; a passing run leaves no files behind.
     """
-    from gridswarm.coordinator.launcher import launch, resolve
+    from gridswarm.coordinator.launch.launcher import launch, resolve
 
     scenario = resolve(path, mode, overrides)
     out = Path(tempfile.mkdtemp(prefix="gs-bench-"))

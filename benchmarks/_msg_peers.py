@@ -7,7 +7,7 @@ cut off by closing the session.
 
 ``receive --path bare|gridswarm``: listens (the hub), counts samples in a callback and reports the receive
 rate between the first and the last one. Both paths take ``payload.to_bytes()`` and a clock reading per
-sample; ``gridswarm`` additionally does exactly what an agent's state subscriber does (`gridswarm.runtime`):
+sample; ``gridswarm`` additionally does exactly what an agent's state subscriber does (`gridswarm.runtime.agent`):
 ``NeighbourTable.on_sample(str(key_expr), payload)`` — decode, validation, link statistics, table update.
 """
 
@@ -24,7 +24,7 @@ import zenoh
 from _common import Roll, bare_config
 
 from gridswarm.agents.kuramoto import STATE, TWO_PI
-from gridswarm.neighbours import NeighbourTable
+from gridswarm.runtime.neighbours import NeighbourTable
 from gridswarm.wire import encode
 
 SOURCE = "kuramoto/1"

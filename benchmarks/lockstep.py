@@ -4,7 +4,7 @@ For each N (all-to-all Kuramoto, scenarios/kuramoto.toml): one step = the coordi
 N agent processes takes one RK4 step from the others' phases of step k−1 and publishes its phase, the
 coordinator waits for all N. Measured over the stepping phase only (ticks 0…steps), not start-up or join:
 
-* framework — `gridswarm.coordinator.launcher` runs the scenario; the coordinator's ``duration_s`` (stepping,
+* framework — `gridswarm.coordinator.launch.launcher` runs the scenario; the coordinator's ``duration_s`` (stepping,
   plus the closing reports, a few ms) over ``steps``;
 * floor — `_floor_agent.py` processes and a coordinator in this process: plain peer sessions on loopback
   (one listening hub, multicast off, like `gridswarm.bus`), msgpack maps, the model's own `rk4_step`; no
@@ -35,7 +35,7 @@ import zenoh
 from _common import HERE, Roll, bare_config, busy, children, free_endpoint, machine, read_json_line, spawn, table
 
 from gridswarm.agents.kuramoto import rk4_step
-from gridswarm.config import Scenario, load_scenario
+from gridswarm.config.scenario import Scenario, load_scenario
 from gridswarm.family import family
 from gridswarm.timeline import step_refs
 
@@ -82,7 +82,7 @@ def overrides(n: int, steps: int, dt: float, record: bool, exchange: str = "auto
 
 # -- framework -----------------------------------------------------------------------------------------------
 def run_framework(n: int, steps: int, dt: float, record: bool, exchange: str, sched: str) -> dict[str, Any]:
-    from gridswarm.coordinator.launcher import launch, resolve
+    from gridswarm.coordinator.launch.launcher import launch, resolve
 
     scenario = resolve(SCENARIO, "lockstep", overrides(n, steps, dt, record, exchange, sched))
     assert scenario.run.steps == steps

@@ -28,7 +28,7 @@ from _common import busy, children, free_endpoint, machine, read_json_line, spaw
 from _msg_peers import KEY, SOURCE
 
 from gridswarm.agents.kuramoto import STATE, TWO_PI
-from gridswarm.neighbours import NeighbourTable
+from gridswarm.runtime.neighbours import NeighbourTable
 from gridswarm.wire import decode, encode
 
 GOAL = 0.60  # gridswarm / bare, at least

@@ -31,7 +31,7 @@ from _common import machine, table  # noqa: E402
 
 
 def record(out: Path, agents: int, steps: int) -> Path:
-    from gridswarm.coordinator.launcher import launch, resolve
+    from gridswarm.coordinator.launch.launcher import launch, resolve
 
     dt = 0.01
     launch(resolve(HERE.parent / "scenarios" / "kuramoto.toml", "engine",
@@ -40,8 +40,8 @@ def record(out: Path, agents: int, steps: int) -> Path:
 
 
 def ours(mcap: Path, rrd: Path) -> tuple[float, float, int]:
-    from gridswarm.coordinator.replay import replay_to_rerun
-    from gridswarm.coordinator.rerun_sink import Target
+    from gridswarm.coordinator.replay.play import replay_to_rerun
+    from gridswarm.coordinator.view.rerun_sink import Target
 
     wall, cpu = time.perf_counter(), time.process_time()
     stats = replay_to_rerun(mcap, Target(save=rrd))
@@ -50,7 +50,7 @@ def ours(mcap: Path, rrd: Path) -> tuple[float, float, int]:
 
 def rerun_floor(columns: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]], rrd: Path) -> tuple[float, float]:
     """Rerun alone: pre-built numpy columns → send_columns → .rrd (the upper bound of any replay)."""
-    from gridswarm.coordinator.rerun_sink import write_columns
+    from gridswarm.coordinator.view.rerun_sink import write_columns
 
     wall, cpu = time.perf_counter(), time.process_time()
     write_columns(rrd, columns)
@@ -58,7 +58,7 @@ def rerun_floor(columns: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]], r
 
 
 def main(agents: int, steps: int, repeat: int) -> dict:
-    from gridswarm.coordinator.recording import iter_messages
+    from gridswarm.coordinator.record.reader import iter_messages
 
     work = Path(tempfile.mkdtemp(prefix="gs-replay-bench-"))
     mcap = record(work, agents, steps)

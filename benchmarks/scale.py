@@ -36,8 +36,8 @@ from lockstep import SCENARIO
 from lockstep import overrides as base_overrides
 
 from gridswarm.agents.kuramoto import rk4_step
+from gridswarm.batch import batch_body
 from gridswarm.names import agent_id
-from gridswarm.shards import batch_body
 from gridswarm.wire import MAX_PAYLOAD_BYTES
 
 PER_PROCESS = [4, 8, 16, 32, 64, 128]

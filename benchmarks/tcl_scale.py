@@ -3,11 +3,11 @@
 Scenario scenarios/ch3_scale.toml: Boolean Kuramoto (3.8), Table 3.1, all-to-all in mean-field form (the
 utility publishes the count of H(sin φ_j) = 1), dt = 36 s; 10 processes of 1 000 agents, one batch per step.
 
-* zenoh — `gridswarm.coordinator.launcher` runs it in lockstep (coordinator, recorder, shard hosts); speed =
+* zenoh — `gridswarm.coordinator.launch.launcher` runs it in lockstep (coordinator, recorder, shard hosts); speed =
   simulated time / wall time of the stepping phase (the coordinator's ``duration_s``; if a process fails after
   the last step, the recorded ticks' receive times). Goal ≥ 100× real time. Baseline in the same run: the
   engine stepping the same scenario for the same steps in this process (``overhead`` = zenoh wall / engine wall).
-* engine — `gridswarm.coordinator.engine.simulate` for 24 h (2 400 steps). Goal ≤ 10 s. Baseline in the same
+* engine — `gridswarm.coordinator.launch.engine.simulate` for 24 h (2 400 steps). Goal ≤ 10 s. Baseline in the same
   run: a plain numpy loop of the same equations (no family, utility or trajectory), checked to end in the same
   phases, so ``ratio`` = engine / loop is the framework's cost.
 """
@@ -24,11 +24,11 @@ from typing import Any
 import numpy as np
 from _common import HERE, machine, table
 
-from gridswarm.agents.tcl_params import PHASE, S, T
-from gridswarm.config import load_scenario
-from gridswarm.coordinator.engine import simulate
-from gridswarm.coordinator.launcher import launch, resolve
-from gridswarm.coordinator.recording import iter_messages
+from gridswarm.agents.tcl.params import PHASE, S, T
+from gridswarm.config.scenario import load_scenario
+from gridswarm.coordinator.launch.engine import simulate
+from gridswarm.coordinator.launch.launcher import launch, resolve
+from gridswarm.coordinator.record.reader import iter_messages
 from gridswarm.errors import GridswarmError
 from gridswarm.family import family
 

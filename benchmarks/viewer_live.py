@@ -33,7 +33,7 @@ from _common import free_endpoint, machine, table  # noqa: E402
 
 def _viewer(work: Path, name: str, args: list[str], flush_s: float, duration: float) -> subprocess.Popen[bytes]:
     ready = work / f"{name}.ready"
-    proc = subprocess.Popen([sys.executable, "-m", "gridswarm.cli", "view", *args, "--save", str(work / f"{name}.rrd"),
+    proc = subprocess.Popen([sys.executable, "-m", "gridswarm", "view", *args, "--save", str(work / f"{name}.rrd"),
                              "--report", str(work / f"{name}.json"), "--ready-file", str(ready),
                              "--flush-s", str(flush_s), "--duration", str(duration + 120)],
                             stdout=subprocess.DEVNULL, start_new_session=True)
@@ -49,7 +49,7 @@ def _keeps_up(lag: dict, flush_s: float) -> bool:
 
 
 def main(duration: float, agents: int, per_process: int, flush_s: float) -> dict:
-    from gridswarm.coordinator.launcher import launch, resolve
+    from gridswarm.coordinator.launch.launcher import launch, resolve
 
     work = Path(tempfile.mkdtemp(prefix="gs-viewer-bench-"))
     scenario = resolve(HERE.parent / "scenarios" / "kuramoto.toml", "realtime", [
@@ -64,7 +64,7 @@ def main(duration: float, agents: int, per_process: int, flush_s: float) -> dict
     endpoint = free_endpoint()
     viewer = _viewer(work, "replayed", ["--run", scenario.run.name, "--family", "kuramoto", "--endpoint", endpoint],
                      flush_s, duration)
-    subprocess.run([sys.executable, "-m", "gridswarm.cli", "replay", str(work / "run" / "run.mcap"), "--zenoh",
+    subprocess.run([sys.executable, "-m", "gridswarm", "replay", str(work / "run" / "run.mcap"), "--zenoh",
                     "--listen", endpoint, "--wait", "30"], check=True, stdout=subprocess.DEVNULL)
     viewer.wait(timeout=120)
     replayed = json.loads((work / "replayed.json").read_text())

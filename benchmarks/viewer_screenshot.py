@@ -79,7 +79,7 @@ class DevTools:
 
 
 def main(out: Path, wait_s: float, duration: float) -> None:
-    from gridswarm.coordinator.launcher import launch, resolve
+    from gridswarm.coordinator.launch.launcher import launch, resolve
 
     work = Path(tempfile.mkdtemp(prefix="gs-shot-"))
     scenario = resolve(ROOT / "scenarios" / "kuramoto.toml", "realtime",
@@ -88,7 +88,7 @@ def main(out: Path, wait_s: float, duration: float) -> None:
     view_toml = work / "view.toml"
     view_toml.write_text(scenario.text)
     ready = work / "viewer.ready"
-    viewer = subprocess.Popen([sys.executable, "-m", "gridswarm.cli", "view", "--scenario", str(view_toml), "--web",
+    viewer = subprocess.Popen([sys.executable, "-m", "gridswarm", "view", "--scenario", str(view_toml), "--web",
                                "--grpc-port", "9877", "--web-port", "9092", "--duration", str(duration + 60),
                                "--ready-file", str(ready)],
                               stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)

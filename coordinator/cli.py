@@ -52,9 +52,9 @@ def run(
     save_rrd: Annotated[bool, typer.Option("--save-rrd", help="save the live view as OUT/run.rrd")] = False,
 ) -> None:
     """Run a scenario: every agent as its own OS process (or in-process with --mode engine)."""
-    from gridswarm.coordinator.launcher import launch, merge_recorder_report, resolve
-    from gridswarm.coordinator.report import print_summary
-    from gridswarm.envconfig import out_dir, scenario_args
+    from gridswarm.config.environ import out_dir, scenario_args
+    from gridswarm.coordinator.launch.launcher import launch, merge_recorder_report, resolve
+    from gridswarm.coordinator.report.summary_table import print_summary
 
     if net is not None:
         set_ = [*(set_ or []), f"net.mode={net}"]
@@ -83,7 +83,7 @@ def demo(
     """The main job on its embedded default: eight TCL agents following the utility's demand (thesis ch. 3), each its
     own process, Zenoh peer mode on loopback (no router)."""
     from gridswarm import scenarios
-    from gridswarm.envconfig import out_dir
+    from gridswarm.config.environ import out_dir
 
     demo_out = out_dir(out, Path("gridswarm-demo"))
     run(scenarios.path("ch3_load_following"), mode=mode, out=demo_out, set_=set_, timeout=300)
@@ -99,8 +99,8 @@ def agent(
 ) -> None:
     """Run device agents in this process (normally started by `gridswarm run`): one, or several as a shard."""
     from gridswarm.claims import claimed_ids
-    from gridswarm.envconfig import load
-    from gridswarm.runtime import run_agent
+    from gridswarm.config.environ import load
+    from gridswarm.runtime.agent import run_agent
 
     try:
         sc = load(scenario, set_)
@@ -122,8 +122,8 @@ def coordinator(
     set_: SetOpt = None,
 ) -> None:
     """Run the coordinator: discover agents, announce, drive the clock, gather the summary."""
-    from gridswarm.coordinator.coordinator import run_coordinator
-    from gridswarm.envconfig import load, out_dir
+    from gridswarm.config.environ import load, out_dir
+    from gridswarm.coordinator.utility.driver import run_coordinator
 
     try:
         run_coordinator(load(scenario, set_), out_dir(out, None))
@@ -136,8 +136,8 @@ def coordinator(
 @app.command()
 def record(scenario: ScenarioOpt = None, out: OutOpt = None, set_: SetOpt = None) -> None:
     """Record every message of a run into OUT/run.mcap (survives SIGINT/SIGTERM with a complete file)."""
-    from gridswarm.coordinator.record_node import run_recorder
-    from gridswarm.envconfig import load, out_dir
+    from gridswarm.config.environ import load, out_dir
+    from gridswarm.coordinator.record.process import run_recorder
 
     try:
         report = run_recorder(load(scenario, set_), out_dir(out, Path("gridswarm-run")))
@@ -153,7 +153,7 @@ def router(
     set_: SetOpt = None,
 ) -> None:
     """Run a Zenoh router (zenoh-python in router mode) for client-mode agents and many hosts."""
-    from gridswarm.config import BusConfig, load_scenario
+    from gridswarm.config.scenario import BusConfig, load_scenario
     from gridswarm.coordinator.router import run_router
 
     sc = load_scenario(scenario, set_) if scenario else None
@@ -163,7 +163,7 @@ def router(
     try:
         guard = None
         if sc is not None and sc.security.transport != "none":
-            from gridswarm.security import router_auth
+            from gridswarm.security.auth import router_auth
 
             guard = router_auth(sc)  # the run's logins and its access control
         run_router(bus, guard=guard)
@@ -174,14 +174,14 @@ def router(
 # Commands of other parts register themselves: a module listed here defines ``register(app)`` and keeps its
 # heavy imports inside its commands (every agent process starts through this CLI).
 _PLUGINS = (
-    "gridswarm.coordinator.cli_reproduce",
-    "gridswarm.coordinator.cli_sweep",
-    "gridswarm.coordinator.cli_tools",
-    "gridswarm.coordinator.cli_view",
-    "gridswarm.coordinator.cli_net",
-    "gridswarm.coordinator.cli_compose",
-    "gridswarm.coordinator.attack_cli",
-    "gridswarm.hardware.cli_bridge",
+    "gridswarm.coordinator.thesis.cli",
+    "gridswarm.coordinator.sweep.cli",
+    "gridswarm.coordinator.record.cli",
+    "gridswarm.coordinator.view.cli",
+    "gridswarm.coordinator.net.cli",
+    "gridswarm.coordinator.compose.cli",
+    "gridswarm.coordinator.attack.cli",
+    "gridswarm.hardware.cli",
 )
 
 

@@ -9,7 +9,7 @@ import signal
 import threading
 
 from gridswarm.bus import Guard, open_session
-from gridswarm.config import BusConfig
+from gridswarm.config.scenario import BusConfig
 
 
 def run_router(

@@ -3,9 +3,10 @@
 Default: peer mode on loopback with explicit endpoints and multicast scouting off. The coordinator (or the
 router) listens on the rendezvous endpoint; every other process connects there and learns the rest by gossip.
 ``open.return_conditions`` are relaxed so `zenoh.open` returns at once instead of waiting for scouted links;
-readiness is established explicitly with liveliness tokens (see `gridswarm.runtime.join`).
+readiness is established explicitly with liveliness tokens (see `gridswarm.runtime.agent.join`).
 
-A `Login` or `Guard` that carries TLS settings (``security.transport = "tls"``, `gridswarm.tls`) turns every tcp
+A `Login` or `Guard` that carries TLS settings (``security.transport = "tls"``,
+`gridswarm.security.tls`) turns every tcp
 endpoint of the session into a tls one.
 """
 
@@ -21,7 +22,7 @@ from typing import Any, Literal, NamedTuple
 
 import zenoh
 
-from gridswarm.config import BusConfig
+from gridswarm.config.scenario import BusConfig
 from gridswarm.errors import GridswarmError
 
 Role = Literal["rendezvous", "member", "router"]

@@ -23,7 +23,7 @@ from collections.abc import Iterable, Iterator, Sequence
 
 import zenoh
 
-from gridswarm.config import Scenario
+from gridswarm.config.scenario import Scenario
 from gridswarm.errors import GridswarmError
 from gridswarm.family import family
 from gridswarm.names import COORDINATOR, ROOT, coord_key, family_of

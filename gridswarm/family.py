@@ -16,8 +16,6 @@ k−1 that sets references for step k (a centralized controller, a load-followin
 from __future__ import annotations
 
 import importlib
-import importlib.util
-import pkgutil
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol
@@ -25,12 +23,12 @@ from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 import numpy as np
 from pydantic import BaseModel
 
-from gridswarm.errors import UnknownAgentError, UnknownFamilyError
-from gridswarm.shards import batch_type
+from gridswarm.batch import batch_type
+from gridswarm.errors import GridswarmError, UnknownAgentError, UnknownFamilyError
 from gridswarm.wire import MessageType
 
 if TYPE_CHECKING:
-    from gridswarm.config import Scenario
+    from gridswarm.config.scenario import Scenario
 
 Array = np.ndarray
 Inputs = Mapping[str, Mapping[str, Array]]  # channel → field → (1, N)
@@ -111,29 +109,27 @@ class Family(Protocol):
 
 
 _LOADED: dict[str, Family] = {}
+_REGISTRY = "gridswarm.agents"  # imported by name: the kernel depends on no model
+
+
+def _registry() -> dict[str, str]:
+    return dict(importlib.import_module(_REGISTRY).FAMILIES)
 
 
 def families() -> list[str]:
-    """Families are found by convention: a module ``gridswarm.agents.<name>`` defining ``FAMILY``."""
-    import gridswarm.agents as package
-
-    names = []
-    for info in pkgutil.iter_modules(package.__path__):
-        if not info.name.startswith("_") and not info.ispkg:
-            module = importlib.import_module(f"{package.__name__}.{info.name}")
-            if getattr(module, "FAMILY", None) is not None:
-                names.append(module.FAMILY.name)
-    return sorted(names)
+    """Names of the registered families (``gridswarm.agents.FAMILIES``)."""
+    return sorted(_registry())
 
 
 def family(name: str) -> Family:
-    """The family called ``name`` (``gridswarm.agents.<name>.FAMILY``), imported on first use."""
+    """The family called ``name``, imported on first use from the module the registry names."""
     if name not in _LOADED:
-        if not name.isidentifier() or importlib.util.find_spec(f"gridswarm.agents.{name}") is None:
-            raise UnknownFamilyError(name, families())
-        fam = getattr(importlib.import_module(f"gridswarm.agents.{name}"), "FAMILY", None)
-        if fam is None:
-            raise UnknownFamilyError(name, families())
+        registry = _registry()
+        if name not in registry:
+            raise UnknownFamilyError(name, sorted(registry))
+        fam = getattr(importlib.import_module(registry[name]), "FAMILY", None)
+        if fam is None or fam.name != name:
+            raise GridswarmError(f"{registry[name]} is registered for family {name!r} but defines no such FAMILY")
         for message_type in fam.channels.values():
             batch_type(message_type)  # decodable before any shard has sent one
         _LOADED[name] = fam

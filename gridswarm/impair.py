@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gridswarm.config import LinkRule, NetConfig
+from gridswarm.config.scenario import LinkRule, NetConfig
 
 _M64 = np.uint64(0xFFFFFFFFFFFFFFFF)
 _DRAWS = {"loss": 1, "burst_move": 2, "burst_loss": 3, "jitter": 4, "jitter2": 5, "dup": 6, "noise": 7, "noise2": 8}

@@ -24,7 +24,7 @@ TICK = MessageType(
         "refs": Field("map", doc="references in force for this step"),
         "lost": Field("strs", required=False, doc="agents lost so far: drop them from coupling"),
         "board": Field("any", required=False, doc="exchange = board: channel → the coupled values of step k-1 "
-                       "(gridswarm.board)"),
+                       "(gridswarm.state_board)"),
     },
     "Lockstep barrier: agents compute step k with neighbour values of step k-1.",
 )

@@ -52,7 +52,7 @@ def alive_key(run: str, agent: str) -> str:
 
 
 def ready_key(run: str, agent: str) -> str:
-    """Declared once a participant knows every peer it must reach (see `gridswarm.runtime`)."""
+    """Declared once a participant knows every peer it must reach (see `gridswarm.runtime.agent`)."""
     return f"{ROOT}/{run}/ready/{agent}"
 
 

@@ -14,7 +14,7 @@ from collections.abc import Callable, Iterable
 
 import zenoh
 
-from gridswarm.config import Scenario
+from gridswarm.config.scenario import Scenario
 from gridswarm.errors import MissingAgentsError
 from gridswarm.family import family
 from gridswarm.names import COORDINATOR, RECORDER, alive_key, alive_keys, ready_key, ready_keys, token_agent

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import os
 
-from gridswarm.config import Scenario
+from gridswarm.config.scenario import Scenario
 
 
 def apply(scenario: Scenario) -> str:

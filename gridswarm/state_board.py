@@ -21,7 +21,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from gridswarm.config import Scenario
+from gridswarm.config.scenario import Scenario
 from gridswarm.errors import ConfigError, StepTimeoutError
 from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, DropCounter, Rejected
 
@@ -89,7 +89,7 @@ def parse_entry(entry: Any, n: int, fields: Sequence[str]) -> tuple[np.ndarray, 
 
 class BoardInbox:
     """What the agents of one process take from the board of one channel; the same reading interface as
-    `gridswarm.neighbours.NeighbourTable` in lockstep (``inputs_at``, ``forget``, ``link_report``)."""
+    `gridswarm.runtime.neighbours.NeighbourTable` in lockstep (``inputs_at``, ``forget``, ``link_report``)."""
 
     def __init__(self, ids: Sequence[str], listens: np.ndarray, fields: Sequence[str], channel: str,
                  drops: DropCounter, source: str) -> None:

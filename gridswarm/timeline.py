@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from gridswarm.config import Scenario
+from gridswarm.config.scenario import Scenario
 
 
 def refs_at(scenario: Scenario, t: float) -> dict[str, float]:

@@ -3,7 +3,7 @@
 Each LED is an agent of the scenario's TCL family with its own id (``tcl/1`` … by default), key
 ``gs/<run>/tcl/<id>/state``, liveliness token and message type (the family's ``tcl.state``), so the coordinator,
 recorder and viewer treat the board like software TCLs. The bridge is a real-time participant built on
-`gridswarm.runtime.Agent`: the same declarations, handshake, clock and closing report; only the step differs —
+`gridswarm.runtime.agent.Agent`: the same declarations, handshake, clock and closing report; only the step differs —
 instead of a model step it publishes the board's newest report (`tcl_bodies`) and sends the coordinator's
 references down as SET commands (`board_values`).
 
@@ -23,13 +23,13 @@ from typing import Any
 
 import zenoh
 
-from gridswarm.config import Scenario
+from gridswarm.config.scenario import Scenario
 from gridswarm.errors import GridswarmError
-from gridswarm.hardware.board import Board
+from gridswarm.hardware.led_board import Board
 from gridswarm.hardware.protocol import N_LED, Mode, Param, Report
 from gridswarm.names import alive_key, ready_key
 from gridswarm.participants import Membership, expected_participants
-from gridswarm.runtime import Agent
+from gridswarm.runtime.agent import Agent
 
 SIM_PER_BOARD_S = 3600.0  # simulated seconds per board second: a board second is a TCL hour
 STALE_S = 0.5  # wall s: an older report is not published (a hung board publishes nothing)

@@ -35,9 +35,9 @@ def arduino(
 ) -> None:
     """Each LED of the board appears as a TCL agent with its own key and liveliness; references go down."""
     from gridswarm.errors import GridswarmError
-    from gridswarm.hardware.board import Board
     from gridswarm.hardware.bridge import monitor as watch
     from gridswarm.hardware.bridge import run_bridge
+    from gridswarm.hardware.led_board import Board
     from gridswarm.hardware.simavr import SimBoard
 
     if (port is None) == (not simavr):
@@ -54,7 +54,7 @@ def arduino(
             if monitor:
                 result = watch(board, duration)
             else:
-                from gridswarm.config import load_scenario
+                from gridswarm.config.scenario import load_scenario
                 from gridswarm.family import family
 
                 sc = load_scenario(scenario, set_)

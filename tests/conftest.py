@@ -27,7 +27,7 @@ SCENARIOS = ROOT / "scenarios"
 def gridswarm(*args: str, timeout: float = 120, check: bool = True) -> subprocess.CompletedProcess[str]:
     """Run the CLI as a user would (a subprocess), returning its output."""
     proc = subprocess.run(
-        [sys.executable, "-m", "gridswarm.cli", *args], capture_output=True, text=True, timeout=timeout, check=False
+        [sys.executable, "-m", "gridswarm", *args], capture_output=True, text=True, timeout=timeout, check=False
     )
     if check and proc.returncode != 0:
         raise AssertionError(f"gridswarm {' '.join(args)} exited {proc.returncode}\n{proc.stdout}\n{proc.stderr}")

@@ -24,9 +24,9 @@ from typing import ClassVar, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from gridswarm.agents.generator_model import TWO_PI, rk4_step, signed_coupling
-from gridswarm.agents.generator_stability import locked_state
-from gridswarm.agents.generator_systems import System, kundur, three_area, two_population
+from gridswarm.agents.generator.model import TWO_PI, rk4_step, signed_coupling
+from gridswarm.agents.generator.stability import locked_state
+from gridswarm.agents.generator.systems import System, kundur, three_area, two_population
 from gridswarm.family import Array, Inputs, Population, Published
 from gridswarm.names import agent_id
 from gridswarm.wire import Field as WireField

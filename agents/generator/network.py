@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from gridswarm.agents.generator_systems import System
+from gridswarm.agents.generator.systems import System
 
 Array = np.ndarray
 PF_TOL = 1e-12  # ANDES's own TDS checks its initialisation against tol = 1e-9: the flow must be tighter

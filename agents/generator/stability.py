@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import root
 
-from gridswarm.agents.generator_model import wrap
+from gridswarm.agents.generator.model import wrap
 
 Array = np.ndarray
 

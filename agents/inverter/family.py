@@ -27,7 +27,7 @@ from typing import ClassVar
 import numpy as np
 from pydantic import BaseModel
 
-from gridswarm.agents.inverter_model import (
+from gridswarm.agents.inverter.model import (
     OMEGA,
     THETA,
     C,
@@ -39,8 +39,8 @@ from gridswarm.agents.inverter_model import (
     disturbance,
     rk4_step,
 )
-from gridswarm.agents.inverter_network import Network, angles_for, build, droop_share, injections, load_angle
-from gridswarm.agents.inverter_params import CONTROLS, InverterParams
+from gridswarm.agents.inverter.network import Network, angles_for, build, droop_share, injections, load_angle
+from gridswarm.agents.inverter.params import CONTROLS, InverterParams
 from gridswarm.errors import ConfigError
 from gridswarm.family import Array, Inputs, Population, Published
 from gridswarm.graphs import adjacency

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gridswarm.agents.inverter_network import injections, load_angle
+from gridswarm.agents.inverter.network import injections, load_angle
 from gridswarm.impair import uniform
 
 Array = np.ndarray

@@ -22,7 +22,7 @@ from typing import Literal
 
 import numpy as np
 
-from gridswarm.agents import tcl_models as m
+from gridswarm.agents.tcl import models as m
 
 Array = np.ndarray
 Track = Literal["peak", "rms"]

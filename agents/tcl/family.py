@@ -31,9 +31,9 @@ from typing import ClassVar
 import numpy as np
 from pydantic import BaseModel
 
-from gridswarm.agents import tcl_models as m
-from gridswarm.agents.tcl_params import AUX, MODELS, PHASE, F, S, T, TclParams, build_params
-from gridswarm.agents.tcl_utility import TclUtility
+from gridswarm.agents.tcl import models as m
+from gridswarm.agents.tcl.params import AUX, MODELS, PHASE, F, S, T, TclParams, build_params
+from gridswarm.agents.tcl.utility import TclUtility
 from gridswarm.family import Array, Inputs, Population, Published
 from gridswarm.names import agent_id
 from gridswarm.wire import Field as WireField

@@ -1,6 +1,6 @@
 """TCLs coupled over a communication graph through their neighbours' messages — family ``tcl_net``.
 
-The models and the step are those of family ``tcl`` (see `gridswarm.agents.tcl`); only the coupling differs:
+The models and the step are those of family ``tcl`` (see `gridswarm.agents.tcl.family`); only the coupling differs:
 each TCL counts its own neighbours' bits H(sin φ_j) for the Boolean Kuramoto sum (3.6), and for the consensus
 (3.14) it takes the mean m_i of its neighbours' f_j, held over the step, and solves ḟ_i = W d_i (m_i − f_i)
 exactly (stable at any W·d_i·dt; on a complete graph this sampled form differs from ``tcl``'s exact all-to-all
@@ -17,9 +17,9 @@ import networkx as nx
 import numpy as np
 from pydantic import BaseModel, Field, model_validator
 
-from gridswarm.agents import tcl_models as m
-from gridswarm.agents.tcl import STATE, TclFamily
-from gridswarm.agents.tcl_params import TclParams
+from gridswarm.agents.tcl import models as m
+from gridswarm.agents.tcl.family import STATE, TclFamily
+from gridswarm.agents.tcl.params import TclParams
 from gridswarm.family import Array, Inputs
 from gridswarm.wire import MessageType
 

@@ -17,7 +17,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from gridswarm.agents import tcl_models as m
+from gridswarm.agents.tcl import models as m
 
 HOUR = 3600.0  # s
 T, S, PHASE, F, AUX = range(5)  # state columns

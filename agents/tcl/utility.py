@@ -21,8 +21,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from gridswarm.agents import tcl_delayc as dc
-from gridswarm.agents.tcl_params import TclParams
+from gridswarm.agents.tcl import delayc as dc
+from gridswarm.agents.tcl.params import TclParams
 from gridswarm.family import Population, Published
 
 

@@ -30,7 +30,7 @@ from _model import rk4_step as copied_rk4_step
 from lockstep import SCENARIO, Workload, overrides
 
 from gridswarm.agents.kuramoto import rk4_step
-from gridswarm.config import LaunchConfig, load_scenario
+from gridswarm.config.scenario import LaunchConfig, load_scenario
 
 HERE = Path(__file__).resolve().parent
 TOLERANCE_RAD = 1e-9

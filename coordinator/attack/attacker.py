@@ -1,12 +1,12 @@
 """The attacker: an outsider process with its own Zenoh session that injects false data on victims' links.
 
-It runs every ``[[attack]]`` of a scenario (`gridswarm.attack_config`), holds no keys and no transport login, and
+It runs every ``[[attack]]`` of a scenario (`gridswarm.config.attack`), holds no keys and no transport login, and
 works from what it overhears: it subscribes to each victim's key and, for every genuine message in an attack's
 window, publishes one forged message at once (express, so it is not held in a batch). Every injected message is
 logged to ``OUT/attack.jsonl`` (wall time, key, seq, src, the genuine and the false value, a digest of the bytes
 sent) and counted in ``OUT/attack.json``; the run's recorder records them too, as they travel on the bus.
 
-What a receiver (`gridswarm.neighbours.NeighbourTable`) sees, per kind:
+What a receiver (`gridswarm.runtime.neighbours.NeighbourTable`) sees, per kind:
 
 - bias / noise, ``lead = 1`` (default): the forged copy of seq k+1 (carrying the genuine value of step k, falsified)
   is sent as soon as the genuine k is heard, a whole step before the genuine k+1; the receiver keeps the first
@@ -45,13 +45,13 @@ import numpy as np
 import zenoh
 
 from gridswarm import messages
-from gridswarm.attack_config import KINDS, Attack
-from gridswarm.config import Scenario
+from gridswarm.config.attack import KINDS, Attack
+from gridswarm.config.scenario import Scenario
 from gridswarm.errors import GridswarmError
 from gridswarm.impair import uniform
 from gridswarm.names import COORDINATOR, coord_key, key
 from gridswarm.participants import Presence
-from gridswarm.security import mac_of
+from gridswarm.security.auth import mac_of
 from gridswarm.wire import Envelope, Rejected, decode, encode
 
 LOG, REPORT, READY = "attack.jsonl", "attack.json", "attack.ready"

@@ -1,6 +1,6 @@
 """After an attacked run: the attacker's log held against the recording, and what the receivers detected.
 
-The attacker logs a digest of every message it sent (`gridswarm.coordinator.attack`); the recorder, subscribed
+The attacker logs a digest of every message it sent (`gridswarm.coordinator.attack.attacker`); the recorder, subscribed
 to ``gs/<run>/**``, stored what travelled on the bus (a payload it could not validate on ``<key>#rejected``).
 Matching the two shows that every injection is on record, how long after the genuine message it was sent, and
 which copy of a contested seq the recorder heard first — a stand-in for the race every receiver runs (the first
@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from gridswarm.coordinator.attack import LOG, REPORT, digest
-from gridswarm.coordinator.recording import REJECTED_SUFFIX, iter_messages
+from gridswarm.coordinator.attack.attacker import LOG, REPORT, digest
+from gridswarm.coordinator.record.reader import REJECTED_SUFFIX, iter_messages
 from gridswarm.names import split_key
 
 

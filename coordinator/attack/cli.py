@@ -36,8 +36,8 @@ def register(app: typer.Typer) -> None:
         set_: SetOpt = None,
     ) -> None:
         """Inject the scenario's attacks until the run ends; print the counts."""
-        from gridswarm.coordinator.attack import run_attacker
-        from gridswarm.envconfig import load
+        from gridswarm.config.environ import load
+        from gridswarm.coordinator.attack.attacker import run_attacker
         from gridswarm.errors import GridswarmError
 
         try:
@@ -49,7 +49,7 @@ def register(app: typer.Typer) -> None:
     @attack.command()
     def audit(out: Annotated[Path, typer.Argument(help="an attacked run's output folder", file_okay=False)]) -> None:
         """Hold the attacker's log against the run's recording: every injection on record, who won each seq."""
-        from gridswarm.coordinator import attack_audit
+        from gridswarm.coordinator.attack import audit as attack_audit
 
         typer.echo(json.dumps(attack_audit.audit(out / "run.mcap", attack_audit.read_log(out))))
 
@@ -61,7 +61,7 @@ def register(app: typer.Typer) -> None:
         set_: SetOpt = None,
     ) -> None:
         """DAPI vs RADAPI under a bias attack on inverter 1's y, unsigned and signed (scenarios/attack_ch2.toml)."""
-        from gridswarm.coordinator.attack_experiment import CONTROLLERS, run_experiment
+        from gridswarm.coordinator.attack.experiment import CONTROLLERS, run_experiment
         from gridswarm.errors import GridswarmError
 
         try:

@@ -24,12 +24,12 @@ from pathlib import Path
 from typing import Any
 
 from gridswarm import scenarios
-from gridswarm.agents.inverter import params_of
-from gridswarm.attack_config import Attack
-from gridswarm.coordinator.attack_response import deviation, response
-from gridswarm.coordinator.ch2_experiments import VARIANTS
-from gridswarm.coordinator.ch2_metrics import Trace, read_trace
-from gridswarm.coordinator.launcher import launch, resolve
+from gridswarm.agents.inverter.family import params_of
+from gridswarm.config.attack import Attack
+from gridswarm.coordinator.attack.response import deviation, response
+from gridswarm.coordinator.launch.launcher import launch, resolve
+from gridswarm.coordinator.thesis.ch2.experiments import VARIANTS
+from gridswarm.coordinator.thesis.ch2.metrics import Trace, read_trace
 
 SCENARIO = "attack_ch2"
 CONTROLLERS = ("dapi", "radapi/literal", "radapi/fair")

@@ -1,6 +1,6 @@
 """The launcher's side of attacks: check a scenario's ``[[attack]]`` tables, start the attacker, merge its counts.
 
-`gridswarm.coordinator.launcher` calls these three when ``scenario.attack`` is non-empty: `check_attacks` before
+`gridswarm.coordinator.launch.launcher` calls these three when ``scenario.attack`` is non-empty: `check_attacks` before
 anything starts, `start_attackers` after the coordinator and the recorder (so the attacker is on the bus before
 any agent publishes) and `merge_attacks` once every process has stopped.
 """
@@ -10,20 +10,20 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from gridswarm.config import Scenario
-from gridswarm.coordinator.attack import READY
+from gridswarm.config.scenario import Scenario
+from gridswarm.coordinator.attack.attacker import READY
 from gridswarm.errors import ConfigError
 from gridswarm.family import family
 from gridswarm.names import family_of
 
 if TYPE_CHECKING:
-    from gridswarm.coordinator.launcher import Swarm
+    from gridswarm.coordinator.launch.launcher import Swarm
 
 ATTACKER = "attacker"  # the child's name in the launcher (its log: logs/attacker.log)
 
 
 def check_attacks(scenario: Scenario) -> None:
-    """What `gridswarm.attack_config` cannot check alone: the run has a bus, and every attack names an agent, a
+    """What `gridswarm.config.attack` cannot check alone: the run has a bus, and every attack names an agent, a
     channel and a float field of the scenario's family."""
     problems: list[tuple[str, str]] = []
     if scenario.attack and scenario.mode == "engine":
@@ -51,7 +51,7 @@ def check_attacks(scenario: Scenario) -> None:
 
 def start_attackers(swarm: Swarm) -> None:
     """Start the attacker process (every attack of the scenario) and wait until its subscriptions are declared."""
-    from gridswarm.coordinator.launcher import _wait_file
+    from gridswarm.coordinator.launch.launcher import _wait_file
 
     ready = swarm.out / READY
     ready.unlink(missing_ok=True)  # left by an earlier run into the same folder
@@ -61,6 +61,6 @@ def start_attackers(swarm: Swarm) -> None:
 
 def merge_attacks(out: Path, summary: dict[str, Any]) -> dict[str, Any]:
     """``summary["attacks"]``: injected per kind, the receivers' detections, the recording's audit."""
-    from gridswarm.coordinator.attack_audit import attack_section
+    from gridswarm.coordinator.attack.audit import attack_section
 
     return {**summary, "attacks": attack_section(out, summary)}

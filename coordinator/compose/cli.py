@@ -16,7 +16,7 @@ def register(app: typer.Typer) -> None:
         context: Annotated[str, typer.Option(help="docker build context, relative to the compose file")] = ".",
     ) -> None:
         """Write a docker-compose file for a scenario: router, coordinator, recorder, one service per family."""
-        from gridswarm.coordinator.compose import compose_text
+        from gridswarm.coordinator.compose.generate import compose_text
         from gridswarm.errors import GridswarmError
 
         try:

@@ -6,7 +6,7 @@ profiles: the Rerun web viewer (``viewer``), the Arduino bridge (``arduino``) an
 (``netem``) that applies ``tc netem`` in the router's network namespace, so every message through the router
 is delayed or lost. Every replica of a family runs the same ``gridswarm agent --id <family>/auto`` and claims
 a distinct id from the coordinator (`gridswarm.claims`). Containers are configured only through ``GRIDSWARM_*``
-variables (`gridswarm.envconfig`); compose interpolates ``${VAR:-default}`` from the caller's environment.
+variables (`gridswarm.config.environ`); compose interpolates ``${VAR:-default}`` from the caller's environment.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from typing import Any
 import yaml
 
 from gridswarm import scenarios
-from gridswarm.config import Scenario, load_scenario
+from gridswarm.config.scenario import Scenario, load_scenario
 from gridswarm.errors import GridswarmError
 from gridswarm.family import family
 from gridswarm.names import family_of
@@ -91,7 +91,7 @@ def _scenario_ref(path: Path, compose_dir: Path) -> tuple[str, list[str]]:
 
 
 def _environment(scenario: Scenario, ref: str, sets: Iterable[str]) -> dict[str, str]:
-    """What every process of the run reads (`gridswarm.envconfig`); ``${VAR:-x}`` is compose interpolation."""
+    """What every process of the run reads (`gridswarm.config.environ`); ``${VAR:-x}`` is compose interpolation."""
     return {
         "GRIDSWARM_SCENARIO": ref,
         "GRIDSWARM_RUN_ID": f"${{GRIDSWARM_RUN_ID:-{scenario.run.name}}}",

@@ -17,9 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from gridswarm.config import Scenario
-from gridswarm.coordinator.metadata import run_metadata, scenario_attachment
-from gridswarm.coordinator.recorder import McapRecorder
+from gridswarm.config.scenario import Scenario
+from gridswarm.coordinator.record.mcap_writer import McapRecorder
+from gridswarm.coordinator.record.metadata import run_metadata, scenario_attachment
 from gridswarm.family import Family, Population, Published, bodies, family, impairment
 from gridswarm.impair import EngineExchange
 from gridswarm.names import key

@@ -2,7 +2,7 @@
 
 * ``faults.on_agent_lost = "restart"``: an agent (or bridge) process that exits badly — SIGKILLed, or with a
   non-zero code — is started again with the same command, up to ``faults.max_restarts`` times per process; its log
-  goes on in the same file. The coordinator resumes it (`gridswarm.coordinator.restart`).
+  goes on in the same file. The coordinator resumes it (`gridswarm.coordinator.utility.restarts`).
 * ``faults.schedule``: kill or freeze an agent's process, or restart the router, at a simulated time (``t``, or
   drawn from ``run.seed`` in ``t_window``). The launcher learns simulated time from a small observer session of
   its own that hears the coordinator — the ticks in lockstep, the run announcement's epoch in real time — and
@@ -24,15 +24,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from gridswarm.config import Scenario
-from gridswarm.envconfig import EnvConfig
+from gridswarm.config.environ import EnvConfig
+from gridswarm.config.scenario import Scenario
 from gridswarm.errors import ConfigError
 from gridswarm.family import family
 
 if TYPE_CHECKING:
     import zenoh
 
-    from gridswarm.coordinator.launcher import Child, Swarm
+    from gridswarm.coordinator.launch.launcher import Child, Swarm
 
 ROUTER_DOWN_S = 1.0  # a router_restart without for_s
 _NOT_RESPAWNED = ("coordinator", "recorder")  # their loss ends the run whatever the policy
@@ -85,7 +85,7 @@ class SimTime:
 
         from gridswarm.bus import zenoh_config
         from gridswarm.names import coord_key
-        from gridswarm.security import VIEWER, credentials_of, transport_login
+        from gridswarm.security.auth import VIEWER, credentials_of, transport_login
 
         self.credentials = credentials_of(scenario)
         self._t_tick: float | None = None
@@ -100,7 +100,7 @@ class SimTime:
     def _on_coord(self, sample: zenoh.Sample) -> None:
         from gridswarm import messages
         from gridswarm.names import COORDINATOR
-        from gridswarm.security import authentic, mac_of
+        from gridswarm.security.auth import authentic, mac_of
         from gridswarm.wire import Rejected
 
         try:
@@ -174,7 +174,7 @@ class Faults:
             self._fire(self.plan[len(self.fired)], t)
 
     def _fire(self, p: Planned, t: float) -> None:
-        from gridswarm.coordinator.launcher import _signal
+        from gridswarm.coordinator.launch.launcher import _signal
 
         rec: dict[str, Any] = {"action": p.action, "target": p.target, "t": round(p.t, 6), "at_t": round(t, 4),
                                "at_ns": time.time_ns()}
@@ -199,7 +199,7 @@ class Faults:
             self._later.append((time.monotonic() + p.for_s, lambda: self._thaw(child, rec)))
 
     def _thaw(self, child: Child, rec: dict[str, Any]) -> None:
-        from gridswarm.coordinator.launcher import _signal
+        from gridswarm.coordinator.launch.launcher import _signal
 
         if child in self._frozen:
             self._frozen.remove(child)
@@ -207,7 +207,7 @@ class Faults:
             _signal(child.proc, signal.SIGCONT)
 
     def _router_back(self, old: Child, rec: dict[str, Any]) -> None:
-        from gridswarm.coordinator.launcher import _wait_listening
+        from gridswarm.coordinator.launch.launcher import _wait_listening
 
         sc = self.swarm.scenario
         router = self.swarm.spawn("router", *old.args, again=True)

@@ -26,14 +26,14 @@ from typing import IO, TYPE_CHECKING, Any
 import tomli_w
 
 from gridswarm.bus import free_tcp_endpoint
-from gridswarm.config import BusConfig, Mode, Scenario, apply_override, load_scenario, scenario_to_dict
-from gridswarm.coordinator.faults import Faults
-from gridswarm.envconfig import EnvConfig, child_environ
+from gridswarm.config.environ import EnvConfig, child_environ
+from gridswarm.config.scenario import BusConfig, Mode, Scenario, apply_override, load_scenario, scenario_to_dict
+from gridswarm.coordinator.launch.faults import Faults
 from gridswarm.errors import GridswarmError, ProcessFailedError, RunAborted
 from gridswarm.family import family
 
 if TYPE_CHECKING:
-    from gridswarm.coordinator.netplan import RealNetwork
+    from gridswarm.coordinator.net.plan import RealNetwork
 
 GRACE_S = 5.0
 _TAIL_LINES = 25
@@ -71,7 +71,7 @@ def resolve(path: str | Path, mode: Mode | None, overrides: list[str] | None) ->
     if base.bus.rendezvous == BusConfig().rendezvous and not chose_endpoint:
         data["bus"]["rendezvous"] = free_tcp_endpoint()  # several runs may share a machine
     text = tomli_w.dumps(_without_none(data))
-    from gridswarm.config import scenario_from_dict
+    from gridswarm.config.scenario import scenario_from_dict
 
     return scenario_from_dict(data, source=str(path), text=text)
 
@@ -85,7 +85,7 @@ def _without_none(node: Any) -> Any:
 
 
 def _command(*args: str) -> list[str]:
-    return [sys.executable, "-m", "gridswarm.cli", *args]
+    return [sys.executable, "-m", "gridswarm", *args]
 
 
 class Swarm:
@@ -135,7 +135,7 @@ class Swarm:
         if sc.record.enabled:
             self.spawn("recorder", "record", "--scenario", scen, "--out", str(self.out))
         if sc.attack:  # before the agents, so the attacker hears the run from its start
-            from gridswarm.coordinator.attack_launch import start_attackers
+            from gridswarm.coordinator.attack.launch import start_attackers
 
             start_attackers(self)
         bridged = {a for b in sc.launch.bridges for a in b.ids}
@@ -258,13 +258,13 @@ def _wait_all(children: list[Child], timeout_s: float) -> None:
 
 def with_new_credentials(scenario: Scenario, path: Path) -> Scenario:
     """Generate this run's keys (one per agent and for the coordinator) and point the scenario at them."""
-    from gridswarm.config import scenario_from_dict
+    from gridswarm.config.scenario import scenario_from_dict
     from gridswarm.participants import expected_participants
-    from gridswarm.security import Credentials
+    from gridswarm.security.auth import Credentials
 
     Credentials.generate(expected_participants(scenario)).save(path)
     if scenario.security.transport == "tls":
-        from gridswarm.tls import issue_for_run
+        from gridswarm.security.tls import issue_for_run
 
         issue_for_run(scenario, path)  # a CA and a certificate per session, beside the credentials
     data = scenario_to_dict(scenario)
@@ -292,7 +292,7 @@ def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0, view: list[s
     """
     out.mkdir(parents=True, exist_ok=True)
     if scenario.attack:
-        from gridswarm.coordinator.attack_launch import check_attacks
+        from gridswarm.coordinator.attack.launch import check_attacks
 
         check_attacks(scenario)
     secured = scenario.security.hmac or scenario.security.transport != "none"
@@ -301,7 +301,7 @@ def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0, view: list[s
     if scenario.mode == "engine":
         if scenario.net.mode == "real":
             raise GridswarmError("--net real needs agent processes: use --mode lockstep or realtime")
-        from gridswarm.coordinator.engine import run_engine
+        from gridswarm.coordinator.launch.engine import run_engine
 
         (out / "scenario.toml").write_text(scenario.text)
         summary = run_engine(scenario, out)
@@ -310,7 +310,7 @@ def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0, view: list[s
         return summary
     net: contextlib.AbstractContextManager[RealNetwork | None] = contextlib.nullcontext()
     if scenario.net.mode == "real":
-        from gridswarm.coordinator.netplan import real_network
+        from gridswarm.coordinator.net.plan import real_network
 
         net = real_network(scenario, out)  # torn down on every exit, SIGINT included
     with net as network:
@@ -323,7 +323,7 @@ def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0, view: list[s
             swarm.stop()
     summary = merge_recorder_report(out)
     if scenario.attack:  # the attacker's counts, the receivers' detections, the recording's audit
-        from gridswarm.coordinator.attack_launch import merge_attacks
+        from gridswarm.coordinator.attack.launch import merge_attacks
 
         summary = merge_attacks(out, summary)
     summary["processes"] = {c.name: c.proc.pid for c in swarm.children}

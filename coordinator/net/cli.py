@@ -25,8 +25,8 @@ def _fail(exc: BaseException) -> None:
 
 
 def _plan(scenario: Path, set_: list[str] | None):
-    from gridswarm.config import load_scenario
-    from gridswarm.coordinator.netplan import plan
+    from gridswarm.config.scenario import load_scenario
+    from gridswarm.coordinator.net.plan import plan
 
     # the real network is a router star: every process in client mode
     return plan(load_scenario(scenario, ["bus.mode=client", *(set_ or [])])), ["bus.mode=client", *(set_ or [])]
@@ -45,7 +45,7 @@ def register(app: typer.Typer) -> None:
         set_: SetOpt = None,
     ) -> None:
         """Build the scenario's namespaces, links and relay, and print how to start each process on them."""
-        from gridswarm.coordinator.netplan import RealNetwork
+        from gridswarm.coordinator.net.plan import RealNetwork
         from gridswarm.errors import GridswarmError
 
         try:
@@ -54,7 +54,7 @@ def register(app: typer.Typer) -> None:
             network.up()
         except GridswarmError as exc:
             _fail(exc)
-        base = [sys.executable, "-m", "gridswarm.cli"]
+        base = [sys.executable, "-m", "gridswarm"]
         opts = ["--scenario", str(scenario), *(a for s in sets for a in ("--set", s))]
         lines = [network.wrap([*base, "router", *opts]), network.wrap([*base, "coordinator", *opts, "--out", str(out)]),
                  network.wrap([*base, "record", *opts, "--out", str(out)])]
@@ -72,7 +72,7 @@ def register(app: typer.Typer) -> None:
     def down(target: Annotated[str, typer.Argument(help="a run's tag (see `net status`) or its scenario file")],
              set_: SetOpt = None) -> None:
         """Remove one run's network: its namespaces, with the relay, links and nft tables inside them."""
-        from gridswarm.coordinator.netns import tear_down
+        from gridswarm.coordinator.net.netns import tear_down
         from gridswarm.errors import GridswarmError
 
         try:
@@ -85,7 +85,7 @@ def register(app: typer.Typer) -> None:
     @net.command()
     def status(as_json: Annotated[bool, typer.Option("--json", help="machine-readable")] = False) -> None:
         """Every run network on this machine: owner, namespaces, packets dropped so far."""
-        from gridswarm.coordinator.netns import live_networks, loss_counters
+        from gridswarm.coordinator.net.netns import live_networks, loss_counters
 
         nets = live_networks()
         for n in nets:
@@ -107,7 +107,7 @@ def register(app: typer.Typer) -> None:
     def clean(all_: Annotated[bool, typer.Option("--all", help="also networks whose owner still runs")] = False,
               ) -> None:
         """Remove what crashed runs left behind (namespaces named gs-…, their relays and nft tables)."""
-        from gridswarm.coordinator.netns import live_networks, tear_down
+        from gridswarm.coordinator.net.netns import live_networks, tear_down
 
         removed = [ns for n in live_networks() if all_ or n["stale"] for ns in tear_down(n["tag"])]
         typer.echo(f"removed {len(removed)} namespaces" + (f": {', '.join(removed)}" if removed else ""))

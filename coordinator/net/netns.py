@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any
 from gridswarm.errors import GridswarmError
 
 if TYPE_CHECKING:
-    from gridswarm.coordinator.netplan import NetPlan
+    from gridswarm.coordinator.net.plan import NetPlan
 
 PREFIX = "gs-"  # every namespace a run creates starts with it (`gridswarm net clean` relies on it)
 NFT_TABLE = "gridswarm"

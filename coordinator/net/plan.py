@@ -1,6 +1,6 @@
 """A scenario's ``[[net.links]]`` rules as a real network: which namespaces, which relay per agent, what loss,
 delay and rate on each uplink (`plan`, pure), and that network while a run uses it (`real_network`: built by
-`gridswarm.coordinator.netns`, the relay process in the hub, the launcher's hooks, torn down on exit).
+`gridswarm.coordinator.net.netns`, the relay process in the hub, the launcher's hooks, torn down on exit).
 
 Topology — a star around a Zenoh router, so every process has exactly one TCP link:
 
@@ -51,14 +51,14 @@ from typing import Any
 
 import numpy as np
 
-from gridswarm.config import LinkRule, NetConfig, Scenario
-from gridswarm.coordinator import netns
-from gridswarm.coordinator.netns import PREFIX
+from gridswarm.batch import shards
+from gridswarm.config.scenario import LinkRule, NetConfig, Scenario
+from gridswarm.coordinator.net import netns
+from gridswarm.coordinator.net.netns import PREFIX
+from gridswarm.coordinator.net.relay import Hold, Jitter, RelayLink
 from gridswarm.errors import GridswarmError
 from gridswarm.family import family
 from gridswarm.impair import Impairment
-from gridswarm.relay import Hold, Jitter, RelayLink
-from gridswarm.shards import shards
 
 SUBNET = ipaddress.ip_network("10.77.0.0/16")  # inside the run's namespaces only; one /30 per uplink
 RELAY_PORT = 7000
@@ -284,7 +284,7 @@ class RealNetwork:
     def _start_relay(self) -> None:
         spec, log_path = self.dir / "relay-spec.json", self.dir / "relay.log"
         spec.write_text(json.dumps({"links": [link.to_dict() for link in self.plan.relay_links()]}, indent=2))
-        command = netns.in_ns(self.plan.hub, sys.executable, "-m", "gridswarm.relay", str(spec),
+        command = netns.in_ns(self.plan.hub, sys.executable, "-m", "gridswarm.coordinator.net.relay", str(spec),
                               str(self.dir / "relay.json"))
         with log_path.open("wb") as log:  # the child keeps its own descriptor
             self.relay = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
@@ -327,7 +327,7 @@ class RealNetwork:
         self.relay = None
 
     def wrap(self, command: list[str]) -> list[str]:
-        """``command`` (a `gridswarm.cli` child) as it runs on this network."""
+        """``command`` (a ``python -m gridswarm`` child) as it runs on this network."""
         ids = [command[i + 1] for i, arg in enumerate(command[:-1]) if arg == "--id"]
         if "agent" not in command or not ids:
             return netns.in_ns(self.plan.hub, *command)

@@ -10,7 +10,8 @@ and a chunk never overtakes its predecessor — what a FIFO delay line does. The
 below (nftables on the veth) turns into retransmission delay, and a full hold queue (``max_queued`` bytes)
 stops reading, which backs pressure up to the sender as a real queue would.
 
-Run it as a thread (`Relay` as a context manager) or as a process (``python -m gridswarm.relay SPEC.json``,
+Run it as a thread (`Relay` as a context manager) or as a process
+(``python -m gridswarm.coordinator.net.relay SPEC.json``,
 stopped by SIGINT/SIGTERM; it prints ``ready`` once listening and writes its statistics on exit).
 """
 
@@ -30,9 +31,9 @@ from typing import Any, Literal
 
 import numpy as np
 
-from gridswarm.config import LinkRule
+from gridswarm.config.scenario import LinkRule
 from gridswarm.impair import _jitter  # one definition of the jitter distributions for emulated and real links
-from gridswarm.links import LinkStats
+from gridswarm.runtime.links import LinkStats
 
 CHUNK = 65536
 Jitter = Literal["none", "uniform", "exponential", "normal"]
@@ -41,7 +42,7 @@ Jitter = Literal["none", "uniform", "exponential", "normal"]
 @dataclass(frozen=True)
 class Hold:
     """What one direction of a link adds: ``delay_s`` (s) plus jitter of kind ``jitter`` and scale ``jitter_s``
-    (s; uniform: width, exponential: mean, normal: σ — as in `gridswarm.config.LinkRule`)."""
+    (s; uniform: width, exponential: mean, normal: σ — as in `gridswarm.config.scenario.LinkRule`)."""
 
     delay_s: float = 0.0
     jitter: Jitter = "none"
@@ -226,7 +227,8 @@ class Relay:
 
 
 def main(argv: Sequence[str]) -> None:
-    """``python -m gridswarm.relay SPEC.json [STATS.json]``: SPEC holds ``{"links": [RelayLink, …]}``."""
+    """``python -m gridswarm.coordinator.net.relay SPEC.json [STATS.json]``: SPEC holds
+    ``{"links": [RelayLink, …]}``."""
     spec = json.loads(Path(argv[0]).read_text())
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())

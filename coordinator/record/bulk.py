@@ -1,6 +1,6 @@
 """Bulk reading of a recording for replay and reports: payloads grouped per topic, located without a Python loop.
 
-`gridswarm.coordinator.recording.iter_messages` builds an object per message, which caps a replay at about
+`gridswarm.coordinator.record.reader.iter_messages` builds an object per message, which caps a replay at about
 150 k messages/s. Replaying into Rerun needs file order within a topic only, so this reader works per chunk of a
 complete file: it decompresses the chunk, reads the chunk's *message index* records (per channel: log time and
 offset of every message — MCAP writes them after each chunk) as numpy arrays, and reads each message's length
@@ -29,7 +29,7 @@ from mcap.records import Chunk
 from mcap.stream_reader import get_chunk_data_stream
 from mcap.summary import Summary
 
-from gridswarm.coordinator.recording import MSGPACK, REJECTED_SUFFIX, is_complete, iter_messages
+from gridswarm.coordinator.record.reader import MSGPACK, REJECTED_SUFFIX, is_complete, iter_messages
 
 _HEAD = struct.Struct("<BQ")  # opcode u8, record length u64
 _INDEX_HEAD = struct.Struct("<HI")  # message index: channel id u16, entries length u32 (bytes)

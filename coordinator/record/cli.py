@@ -16,7 +16,7 @@ def register(app: typer.Typer) -> None:
         out: Annotated[Path | None, typer.Option("--out", "-o", help="default: RECORDING.recovered.mcap")] = None,
     ) -> None:
         """Rebuild a complete, indexed MCAP from a recording whose writer was killed."""
-        from gridswarm.coordinator.recover import recover as rebuild
+        from gridswarm.coordinator.record.recover import recover as rebuild
 
         target = out or recording.with_suffix(".recovered.mcap")
         counts = rebuild(recording, target)

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import msgpack
 import numpy as np
 
-from gridswarm.coordinator.replay_read import TopicBatch, rows_at
+from gridswarm.coordinator.record.bulk import TopicBatch, rows_at
 from gridswarm.wire import SCHEMA_VERSION, Rejected, decode, message_type
 
 _FIXED = {0xCA: ">f4", 0xCB: ">f8", 0xCC: ">u1", 0xCD: ">u2", 0xCE: ">u4", 0xCF: ">u8",

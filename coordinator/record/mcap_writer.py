@@ -1,7 +1,7 @@
 """The MCAP recorder: every message heard on the bus, as received, in one indexed file (DESIGN.md §2).
 
 It mirrors mcap's writer lifecycle — start, add, finish — as a context manager. The layout it writes is the one
-`gridswarm.coordinator.recording` reads: one channel per key, msgpack messages, a jsonschema schema per message
+`gridswarm.coordinator.record.reader` reads: one channel per key, msgpack messages, a jsonschema schema per message
 type, zstd chunks; payloads that fail `gridswarm.wire.decode` are kept verbatim on ``<key>#rejected``.
 
 Durability: a chunk is written and handed to the OS once it reaches ``chunk_bytes`` or once ``flush_s`` has passed
@@ -37,9 +37,8 @@ from mcap.records import Message
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from gridswarm.coordinator.record.reader import MSGPACK, RAW, REJECTED_SUFFIX, RecordingError
 from gridswarm.wire import Rejected, decode, message_type
-
-from .recording import MSGPACK, RAW, REJECTED_SUFFIX, RecordingError
 
 __all__ = ["McapRecorder", "RecorderWriteError"]
 

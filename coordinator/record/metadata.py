@@ -8,7 +8,7 @@ import subprocess
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 
-from gridswarm.config import Scenario
+from gridswarm.config.scenario import Scenario
 
 
 def _version(dist: str) -> str:

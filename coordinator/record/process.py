@@ -26,13 +26,13 @@ from typing import Any
 import zenoh
 
 from gridswarm import messages
-from gridswarm.config import Scenario
-from gridswarm.coordinator.metadata import run_metadata, scenario_attachment
-from gridswarm.coordinator.recorder import McapRecorder, RecorderWriteError
+from gridswarm.config.scenario import Scenario
+from gridswarm.coordinator.record.mcap_writer import McapRecorder, RecorderWriteError
+from gridswarm.coordinator.record.metadata import run_metadata, scenario_attachment
 from gridswarm.messages import RECORDER_STATUS
 from gridswarm.names import COORDINATOR, RECORDER, key, run_keys
 from gridswarm.participants import Membership, expected_participants
-from gridswarm.security import credentials_of, transport_login
+from gridswarm.security.auth import credentials_of, transport_login
 from gridswarm.wire import Rejected, decode, encode
 
 FAIL_WAIT_S = 10.0  # at most this long for the coordinator to abort and leave once the recorder has failed

@@ -29,8 +29,8 @@ from mcap.records import Attachment, Channel, McapRecord, Message, Metadata
 from mcap.stream_reader import StreamReader
 from mcap.writer import MCAP0_MAGIC
 
+from gridswarm.batch import BATCH_SUFFIX
 from gridswarm.errors import GridswarmError
-from gridswarm.shards import BATCH_SUFFIX
 from gridswarm.wire import Envelope
 
 __all__ = [

@@ -11,7 +11,7 @@ from pathlib import Path
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
-from gridswarm.coordinator.recording import _scan, is_complete
+from gridswarm.coordinator.record.reader import _scan, is_complete
 
 
 def recover(damaged: Path, out: Path) -> dict[str, int]:

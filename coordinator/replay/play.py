@@ -15,10 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from gridswarm.config import BusConfig
-from gridswarm.coordinator.recording import REJECTED_SUFFIX, iter_messages, metadata
-from gridswarm.coordinator.replay_decode import state_columns
-from gridswarm.coordinator.replay_read import (
+from gridswarm.config.scenario import BusConfig
+from gridswarm.coordinator.record.bulk import (
     EVERYTHING,
     TopicBatch,
     Window,
@@ -27,12 +25,14 @@ from gridswarm.coordinator.replay_read import (
     iter_batches,
     time_bounds,
 )
-from gridswarm.coordinator.rerun_convert import Converter, agent_order, family_fields
+from gridswarm.coordinator.record.columns import state_columns
+from gridswarm.coordinator.record.reader import REJECTED_SUFFIX, iter_messages, metadata
+from gridswarm.coordinator.view.convert import Converter, agent_order, family_fields
 from gridswarm.errors import GridswarmError
 from gridswarm.names import family_of, split_key
 
 if TYPE_CHECKING:
-    from gridswarm.coordinator.rerun_sink import Target
+    from gridswarm.coordinator.view.rerun_sink import Target
 
 
 @dataclass(frozen=True)
@@ -74,7 +74,7 @@ def replay_to_rerun(path: str | Path, target: Target, win: Window = EVERYTHING, 
 
     ``then`` runs with those counts while the sinks are still open (a web viewer serves until it returns).
     """
-    from gridswarm.coordinator.rerun_sink import Sink, ViewContext, blueprint
+    from gridswarm.coordinator.view.rerun_sink import Sink, ViewContext, blueprint
 
     t0 = time.perf_counter()
     run = describe(path)

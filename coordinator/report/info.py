@@ -8,9 +8,9 @@ from typing import Any
 
 from mcap.reader import make_reader
 
-from gridswarm.coordinator.recording import REJECTED_SUFFIX, attachments, is_complete, iter_messages, metadata
-from gridswarm.coordinator.replay_read import time_bounds
-from gridswarm.coordinator.rerun_convert import agent_order
+from gridswarm.coordinator.record.bulk import time_bounds
+from gridswarm.coordinator.record.reader import REJECTED_SUFFIX, attachments, is_complete, iter_messages, metadata
+from gridswarm.coordinator.view.convert import agent_order
 from gridswarm.names import family_of, split_key
 
 

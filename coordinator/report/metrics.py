@@ -22,10 +22,10 @@ from typing import Any
 import numpy as np
 
 from gridswarm import messages
-from gridswarm.coordinator.recording import REJECTED_SUFFIX, metadata
-from gridswarm.coordinator.replay_read import decode_all, iter_batches, time_bounds
-from gridswarm.coordinator.rerun_convert import ANGLE_FIELDS, SUM_FIELDS, agent_order
-from gridswarm.coordinator.rerun_snapshot import order_parameter
+from gridswarm.coordinator.record.bulk import decode_all, iter_batches, time_bounds
+from gridswarm.coordinator.record.reader import REJECTED_SUFFIX, metadata
+from gridswarm.coordinator.view.convert import ANGLE_FIELDS, SUM_FIELDS, agent_order
+from gridswarm.coordinator.view.snapshot import order_parameter
 from gridswarm.names import COORDINATOR, family_of, split_key
 
 R_LOCK = 0.95
@@ -102,7 +102,7 @@ def _links(rec: Recorded, dst: str, body: dict[str, Any]) -> None:
 
 
 def _rejected(path: str | Path, rec: Recorded) -> None:
-    from gridswarm.coordinator.recording import iter_messages
+    from gridswarm.coordinator.record.reader import iter_messages
 
     for m in iter_messages(path, topics=f"*{REJECTED_SUFFIX}"):
         rec.rejected[m.topic.removesuffix(REJECTED_SUFFIX)] += 1

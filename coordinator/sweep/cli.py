@@ -25,8 +25,8 @@ def register(app: typer.Typer) -> None:
         from rich.progress import Progress
         from rich.table import Table
 
-        from gridswarm.config import load_scenario
-        from gridswarm.coordinator.sweep import SweepError, heat_map, parse_axis, run_grid
+        from gridswarm.config.scenario import load_scenario
+        from gridswarm.coordinator.sweep.grid import SweepError, heat_map, parse_axis, run_grid
         from gridswarm.errors import GridswarmError
         from gridswarm.family import family
 

@@ -72,7 +72,7 @@ def run_grid(
     on_point: Callable[[dict[str, float]], None] | None = None,
 ) -> dict[str, Any]:
     """Run every point; returns {"axes", "metric", "values" (nested as the grid), "points"}."""
-    from gridswarm.coordinator.launcher import launch, resolve
+    from gridswarm.coordinator.launch.launcher import launch, resolve
     from gridswarm.family import family
 
     results = []

@@ -15,7 +15,7 @@ from typing import Annotated
 
 import typer
 
-from gridswarm.coordinator.thesis import Row, print_rows
+from gridswarm.coordinator.thesis.rows import Row, print_rows
 
 
 def register(app: typer.Typer) -> None:

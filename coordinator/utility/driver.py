@@ -20,15 +20,15 @@ import numpy as np
 import zenoh
 
 from gridswarm import messages, sched
-from gridswarm.board import board_entry, exchange_of
-from gridswarm.config import Scenario
-from gridswarm.coordinator.restart import Restarts
+from gridswarm.batch import BATCH_SUFFIX, batch_type, shard_index, unbatch
+from gridswarm.config.scenario import Scenario
+from gridswarm.coordinator.utility.restarts import Restarts
 from gridswarm.errors import MissingAgentsError, RunAborted, StepTimeoutError
 from gridswarm.family import family, impairment
 from gridswarm.names import COORDINATOR, RECORDER, coord_key, family_keys, split_key
 from gridswarm.participants import Membership, Presence, expected_participants
-from gridswarm.security import authentic, credentials_of, mac_of, transport_login
-from gridswarm.shards import BATCH_SUFFIX, batch_type, shard_index, unbatch
+from gridswarm.security.auth import authentic, credentials_of, mac_of, transport_login
+from gridswarm.state_board import board_entry, exchange_of
 from gridswarm.timeline import refs_at, step_refs
 from gridswarm.wire import Drop, DropCounter, Rejected, encode
 

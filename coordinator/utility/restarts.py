@@ -27,12 +27,12 @@ import zenoh
 
 from gridswarm import messages
 from gridswarm.names import COORDINATOR, coord_key, family_keys
-from gridswarm.security import login_groups
+from gridswarm.security.auth import login_groups
 from gridswarm.timeline import refs_at
 from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, Rejected, encode
 
 if TYPE_CHECKING:
-    from gridswarm.coordinator.coordinator import Coordinator
+    from gridswarm.coordinator.utility.driver import Coordinator
 
 
 class Restarts:

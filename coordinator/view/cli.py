@@ -28,7 +28,7 @@ def _fail(exc: BaseException) -> None:
 
 
 def _target(save: Path | None, web: bool, connect: str | None, spawn: bool, grpc_port: int, web_port: int):
-    from gridswarm.coordinator.rerun_sink import Target
+    from gridswarm.coordinator.view.rerun_sink import Target
 
     return Target(save=save, web=web, connect=connect, spawn=spawn, grpc_port=grpc_port, web_port=web_port)
 
@@ -49,10 +49,10 @@ def view(
     ready_file: Annotated[Path | None, typer.Option(help="written once subscribed, for whoever starts the run")] = None,
 ) -> None:
     """Watch a run live: subscribe to gs/<run>/** and log to Rerun (native viewer, web viewer, or .rrd)."""
-    from gridswarm.config import BusConfig, load_scenario
-    from gridswarm.coordinator.rerun_convert import agent_order, family_fields
-    from gridswarm.coordinator.rerun_sink import Sink, ViewContext, blueprint
-    from gridswarm.coordinator.viewer import run_viewer
+    from gridswarm.config.scenario import BusConfig, load_scenario
+    from gridswarm.coordinator.view.convert import agent_order, family_fields
+    from gridswarm.coordinator.view.live import run_viewer
+    from gridswarm.coordinator.view.rerun_sink import Sink, ViewContext, blueprint
     from gridswarm.family import family as load_family
 
     try:
@@ -93,8 +93,8 @@ def replay(
     wait: Annotated[float, typer.Option(help="--zenoh: wait this long for subscribers, s")] = 5.0,
 ) -> None:
     """Replay a recording into Rerun (batched, the live viewer's conversion) or back onto Zenoh in time."""
-    from gridswarm.config import BusConfig
-    from gridswarm.coordinator.replay import describe, replay_to_rerun, replay_to_zenoh, window
+    from gridswarm.config.scenario import BusConfig
+    from gridswarm.coordinator.replay.play import describe, replay_to_rerun, replay_to_zenoh, window
 
     try:
         win = window(mcap, start, end, keys)
@@ -128,7 +128,7 @@ def report(
     json_: Annotated[bool, typer.Option("--json", help="print the metrics as JSON")] = False,
 ) -> None:
     """Metrics, tables and plots computed from the recording alone."""
-    from gridswarm.coordinator.report_write import write_report
+    from gridswarm.coordinator.report.write import write_report
 
     try:
         metrics = write_report(mcap, out)
@@ -142,7 +142,7 @@ def info(
     json_: Annotated[bool, typer.Option("--json", help="print as JSON")] = False,
 ) -> None:
     """Agents, channels, counts, duration and scenario of a recording."""
-    from gridswarm.coordinator.info import format_info, recording_info
+    from gridswarm.coordinator.report.info import format_info, recording_info
 
     try:
         data = recording_info(mcap)

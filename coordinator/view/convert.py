@@ -29,7 +29,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from gridswarm import messages
-from gridswarm.coordinator.rerun_snapshot import Snapshot, order_parameter
+from gridswarm.coordinator.view.snapshot import Snapshot, order_parameter
 from gridswarm.names import COORDINATOR, entity_path, family_of, split_key
 
 ANGLE_FIELDS = ("phase", "theta", "delta")

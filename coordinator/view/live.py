@@ -27,10 +27,10 @@ import numpy as np
 import zenoh
 
 from gridswarm import messages
-from gridswarm.coordinator.replay_decode import state_columns
-from gridswarm.coordinator.replay_read import joined
-from gridswarm.coordinator.rerun_convert import Converter
-from gridswarm.coordinator.rerun_sink import Sink
+from gridswarm.coordinator.record.bulk import joined
+from gridswarm.coordinator.record.columns import state_columns
+from gridswarm.coordinator.view.convert import Converter
+from gridswarm.coordinator.view.rerun_sink import Sink
 from gridswarm.names import COORDINATOR, alive_key, coord_key, run_keys
 from gridswarm.wire import DropCounter, Rejected, decode, source_of
 

@@ -19,7 +19,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from gridswarm.coordinator.rerun_convert import (
+from gridswarm.coordinator.view.convert import (
     ANGLE_FIELDS,
     EVENTS,
     NETWORK,

@@ -1,7 +1,7 @@
 """The ``[[attack]]`` tables of a scenario: false data injected on a victim's link by an attacker process.
 
 Each entry is one attack (thesis §2.4.3, issue #7 "malicious data"), carried out by `gridswarm attack run`, an
-outsider with its own Zenoh session and no keys (see `gridswarm.coordinator.attack`):
+outsider with its own Zenoh session and no keys (see `gridswarm.coordinator.attack.attacker`):
 
 - ``bias`` / ``noise`` — copies of the victim's genuine messages with one field falsified,
   ``false = genuine + bias + noise · z`` (z ~ N(0, 1), seeded per seq), sent with seq ``genuine + lead``;
@@ -9,7 +9,7 @@ outsider with its own Zenoh session and no keys (see `gridswarm.coordinator.atta
 - ``spoof`` — a falsified copy that claims ``claim`` as its source and/or travels on ``key_of``'s key.
 
 Only the shape is checked here; what needs the device family (the victim exists, the field is a float of the
-channel's message type) is checked by `gridswarm.coordinator.attack_launch.check_attacks` before a run.
+channel's message type) is checked by `gridswarm.coordinator.attack.launch.check_attacks` before a run.
 """
 
 from __future__ import annotations

@@ -27,7 +27,7 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from gridswarm.config import Mode, Scenario, load_scenario
+from gridswarm.config.scenario import Mode, Scenario, load_scenario
 from gridswarm.errors import ConfigError
 from gridswarm.names import check_run_id
 

@@ -1,7 +1,7 @@
 """Scenario TOML → validated models, with ``--set dotted.key=value`` overrides.
 
 Errors name the file, the line and column, the field path and what was expected (`ConfigError`; positions from
-`gridswarm.config_locate`), or the ``--set`` a bad value came from. A device family contributes its own parameter
+`gridswarm.config.locate`), or the ``--set`` a bad value came from. A device family contributes its own parameter
 model under a table of its name (``[kuramoto]``), validated here too.
 """
 
@@ -15,7 +15,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from gridswarm.attack_config import Attack
+from gridswarm.config.attack import Attack
 from gridswarm.errors import ConfigError, UnknownFamilyError
 from gridswarm.names import check_run_id
 
@@ -73,11 +73,11 @@ class SecurityConfig(Strict):
     transport: Literal["none", "usrpwd", "tls"] = Field(
         "none", description="usrpwd: every session logs in to the run's router, whose ACL lets each participant "
         "put only on its own keys; tls: the same over mutual TLS with a per-run CA, each session presenting its own "
-        "certificate (multi-host runs; gridswarm.tls)")
+        "certificate (multi-host runs; gridswarm.security.tls)")
 
 
 class ScheduledFault(Strict):
-    """A fault the launcher injects at a simulated time (gridswarm.coordinator.faults)."""
+    """A fault the launcher injects at a simulated time (gridswarm.coordinator.launch.faults)."""
 
     action: Literal["kill", "freeze", "router_restart"] = Field(
         description="kill: SIGKILL the target's process (then the loss policy applies); freeze: SIGSTOP it; "
@@ -106,7 +106,7 @@ class FaultConfig(Strict):
 
     on_agent_lost: Literal["abort", "continue", "restart"] = Field(
         "abort", description="abort the run; continue: the others drop it from their coupling; restart: the "
-        "launcher respawns its process, which resumes from its checkpoint (gridswarm.coordinator.restart)"
+        "launcher respawns its process, which resumes from its checkpoint (gridswarm.coordinator.utility.restarts)"
     )
     stale_after_s: float | None = Field(
         None, gt=0, description="real time: a neighbour value older than this is dropped from coupling"
@@ -135,7 +135,7 @@ class LaunchConfig(Strict):
     exchange: Literal["auto", "mesh", "board"] = Field(
         "auto", description="lockstep inputs: mesh (every agent subscribes to its neighbours: N(N-1) messages a "
         "step all-to-all) or board (the coordinator's tick carries every coupled value: 2N); auto: board where "
-        "it applies (gridswarm.board.exchange_of)")
+        "it applies (gridswarm.state_board.exchange_of)")
     sched: Literal["auto", "normal"] = Field(
         "auto", description="CPU scheduling of agents and coordinator: auto = SCHED_BATCH in lockstep (no wake-up "
         "preemption; gridswarm.sched), the default policy in real time; normal: the default policy always")
@@ -183,7 +183,7 @@ class LinkRule(Strict):
 class NetConfig(Strict):
     mode: Literal["none", "emulated", "real"] = Field(
         "none", description="emulated: in the bus layer, seeded; real: Linux namespaces, nftables loss, a delaying "
-        "relay (gridswarm.coordinator.netplan)")
+        "relay (gridswarm.coordinator.net.plan)")
     seed: int | None = Field(None, ge=0, description="default: run.seed")
     links: list[LinkRule] = Field(default_factory=list)
 
@@ -216,7 +216,7 @@ class Scenario(Strict):
     refs: dict[str, float] = Field(default_factory=dict, description="initial references")
     timeline: list[TimelineEntry] = Field(default_factory=list)
     attack: list[Attack] = Field(default_factory=list, description="false data injected by an attacker "
-                                 "process (gridswarm.attack_config)")
+                                 "process (gridswarm.config.attack)")
 
     source: str = Field("<memory>", exclude=True)
     text: str = Field("", exclude=True, description="the scenario as read, for the recording")
@@ -303,7 +303,7 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scena
     try:
         return scenario_from_dict(data, source=str(path), text=text)
     except ConfigError as exc:
-        from gridswarm.config_locate import placed
+        from gridswarm.config.locate import placed
 
         raise placed(exc, text, overrides or []) from None
 

@@ -10,7 +10,7 @@ Evaluation order of one step (written down once):
   4. publish every channel of every agent with ``seq = k`` and ``t_sim = k·dt``.
 
 On the state board the tick brings every input with it, so the step runs in the tick's callback
-(`gridswarm.tickstep`); on the mesh, in real time and in a resumed process, the main thread runs it.
+(`gridswarm.runtime.tickstep`); on the mesh, in real time and in a resumed process, the main thread runs it.
 """
 
 from __future__ import annotations
@@ -28,18 +28,18 @@ import numpy as np
 import zenoh
 
 from gridswarm import messages, sched
-from gridswarm.board import BoardInbox, exchange_of, tick_max_bytes
-from gridswarm.clock import ABORT, LockstepClock, RealtimeClock, Tick
-from gridswarm.config import Scenario
+from gridswarm.batch import batch_body, batch_type, shard_index
+from gridswarm.config.scenario import Scenario
 from gridswarm.errors import GridswarmError, RunAborted, StepTimeoutError
 from gridswarm.family import bodies, family, impairment
 from gridswarm.names import COORDINATOR, coord_key, family_keys, key
-from gridswarm.neighbours import NeighbourTable
 from gridswarm.participants import Membership, expected_participants
-from gridswarm.resume import AgentRestart
-from gridswarm.security import authentic, credentials_of, mac_of, transport_login
-from gridswarm.shards import batch_body, batch_type, shard_index
-from gridswarm.tickstep import TickStepper
+from gridswarm.runtime.clock import ABORT, LockstepClock, RealtimeClock, Tick
+from gridswarm.runtime.neighbours import NeighbourTable
+from gridswarm.runtime.resume import AgentRestart
+from gridswarm.runtime.tickstep import TickStepper
+from gridswarm.security.auth import authentic, credentials_of, mac_of, transport_login
+from gridswarm.state_board import BoardInbox, exchange_of, tick_max_bytes
 from gridswarm.timeline import refs_at
 from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, DropCounter, Rejected, encode
 

@@ -39,7 +39,7 @@ class LockstepClock:
         self._ticks.put(tick)
 
     def try_get(self) -> Tick | None:
-        """The next queued tick, or None at once (`gridswarm.tickstep` drains what came before it was armed)."""
+        """The next queued tick, or None at once (`gridswarm.runtime.tickstep` drains what came before it was armed)."""
         try:
             return self._ticks.get_nowait()
         except queue.Empty:
@@ -48,7 +48,7 @@ class LockstepClock:
     @staticmethod
     def due(tick: Tick, expected: int) -> bool:
         """Whether ``tick`` is the one to step now: False for a repeated one; raises `RunAborted` for an abort or
-        a tick ahead of ``expected`` (shared by this iterator and `gridswarm.tickstep`)."""
+        a tick ahead of ``expected`` (shared by this iterator and `gridswarm.runtime.tickstep`)."""
         if tick is ABORT:
             raise RunAborted("the coordinator aborted the run")
         if tick.k > expected:

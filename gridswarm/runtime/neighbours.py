@@ -16,13 +16,13 @@ from typing import Any
 
 import numpy as np
 
-from gridswarm.board import parse_entry
+from gridswarm.batch import BATCH_SUFFIX, unbatch
 from gridswarm.errors import StepTimeoutError
 from gridswarm.impair import Impairment
-from gridswarm.links import LinkStats, report
 from gridswarm.names import COORDINATOR, split_key
-from gridswarm.security import REPLAY_WINDOW, Credentials, authentic
-from gridswarm.shards import BATCH_SUFFIX, unbatch
+from gridswarm.runtime.links import LinkStats, report
+from gridswarm.security.auth import REPLAY_WINDOW, Credentials, authentic
+from gridswarm.state_board import parse_entry
 from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, DropCounter, Rejected
 
 Values = tuple[float, ...]
@@ -48,7 +48,7 @@ class NeighbourTable:
     ) -> None:
         """``listens``: (n, N) bool rows of this process's agents (or, for one agent, its neighbour indices);
         ``rows``: those agents' indices in the population (needed with ``impair``); ``batches``: first agent of
-        each shard → its agents, when shards send batches (see gridswarm.shards)."""
+        each shard → its agents, when shards send batches (see gridswarm.batch)."""
         self.ids = list(ids)
         self.column = {a: j for j, a in enumerate(self.ids)}
         n_all = len(self.ids)

@@ -1,4 +1,4 @@
-"""An agent process's part of ``faults.on_agent_lost = "restart"`` (see `gridswarm.coordinator.restart`).
+"""An agent process's part of ``faults.on_agent_lost = "restart"`` (see `gridswarm.coordinator.utility.restarts`).
 
 Every process checkpoints its full state rows every ``faults.checkpoint_every`` steps, before its states of the
 step, so a checkpoint that reached the coordinator is never older than the states that did. A respawned process
@@ -27,12 +27,12 @@ import numpy as np
 import zenoh
 
 from gridswarm import messages
-from gridswarm.clock import LockstepClock, RealtimeClock, Tick
 from gridswarm.names import COORDINATOR, coord_key, key
+from gridswarm.runtime.clock import LockstepClock, RealtimeClock, Tick
 from gridswarm.wire import Drop, Rejected
 
 if TYPE_CHECKING:
-    from gridswarm.runtime import Agent
+    from gridswarm.runtime.agent import Agent
 
 Inputs = tuple[dict[str, dict[str, np.ndarray]], dict[str, np.ndarray]]
 

@@ -15,8 +15,8 @@ import threading
 import time
 from collections.abc import Callable
 
-from gridswarm.clock import LockstepClock, Tick
 from gridswarm.errors import RunAborted, StepTimeoutError
+from gridswarm.runtime.clock import LockstepClock, Tick
 
 
 class TickStepper:

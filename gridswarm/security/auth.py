@@ -8,7 +8,7 @@ are caught by seq (duplicates, and anything older than the newest seq − `REPLA
 What it does not do: a receiver holds its neighbours' keys, so it could forge their messages to others.
 Transport authentication (Zenoh usrpwd / TLS) is the layer that keeps outsiders off the bus entirely:
 ``security.transport = "usrpwd"`` logs every session in to the run's router; ``"tls"`` does the same over mutual
-TLS, each session presenting its own certificate of the run's CA (`gridswarm.tls`), and the router's access
+TLS, each session presenting its own certificate of the run's CA (`gridswarm.security.tls`), and the router's access
 control requires both the login and the certificate's common name of each participant.
 """
 
@@ -25,13 +25,13 @@ from typing import TYPE_CHECKING
 
 from gridswarm.bus import Guard, Login
 from gridswarm.errors import GridswarmError
-from gridswarm.tls import ROUTER, settings, tls_folder
+from gridswarm.security.tls import ROUTER, settings, tls_folder
 from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, Envelope, Rejected, decode
 
 if TYPE_CHECKING:
     import zenoh
 
-    from gridswarm.config import Scenario
+    from gridswarm.config.scenario import Scenario
 
 MAC_BYTES = 16
 VIEWER = "viewer"  # a read-only transport identity for observers
@@ -131,9 +131,9 @@ def _tls(scenario: Scenario, identity: str) -> dict | None:
 def login_groups(scenario: Scenario) -> dict[str, list[str]]:
     """Transport identity → the participants it speaks for: a process logs in as its first agent (shard hosts
     and bridges speak for several), the coordinator and the recorder as themselves."""
+    from gridswarm.batch import shards
     from gridswarm.family import family
     from gridswarm.names import COORDINATOR, RECORDER
-    from gridswarm.shards import shards
 
     ids = list(family(scenario.run.family).population(scenario).ids)
     bridged = [b.ids for b in scenario.launch.bridges]

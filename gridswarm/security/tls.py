@@ -25,7 +25,7 @@ from gridswarm.errors import GridswarmError
 if TYPE_CHECKING:
     from cryptography import x509
 
-    from gridswarm.config import Scenario
+    from gridswarm.config.scenario import Scenario
 
 __all__ = ["ROUTER", "TlsError", "issue", "issue_for_run", "settings", "tls_folder"]
 
@@ -49,7 +49,7 @@ def _stem(name: str) -> str:
 def issue_for_run(scenario: Scenario, credentials: str | Path) -> Path:
     """Issue the run's certificates beside its credentials file: one per transport identity (`login_groups`, the
     viewer) and the router's, valid for the host of every endpoint it listens on. Returns the folder."""
-    from gridswarm.security import VIEWER, login_groups
+    from gridswarm.security.auth import VIEWER, login_groups
 
     bus = scenario.bus
     folder = tls_folder(credentials)

@@ -22,9 +22,9 @@ import yaml
 from conftest import ROOT, SCENARIOS, gridswarm
 
 from gridswarm.bus import free_tcp_endpoint
-from gridswarm.config import load_scenario
-from gridswarm.coordinator.compose import OPTIONAL, compose_text, count_variable
-from gridswarm.coordinator.recording import iter_messages, trajectories
+from gridswarm.config.scenario import load_scenario
+from gridswarm.coordinator.compose.generate import OPTIONAL, compose_text, count_variable
+from gridswarm.coordinator.record.reader import iter_messages, trajectories
 from gridswarm.family import family
 
 pytestmark = pytest.mark.timeout(150)  # a cap for a loaded machine; the run test takes ~6 s when quiet
@@ -147,7 +147,7 @@ def test_every_shipped_scenario_gets_one_service_per_family_scaled_to_its_agents
 def test_optional_services_use_options_their_command_has(service: str) -> None:
     import typer
 
-    from gridswarm import cli
+    from gridswarm.coordinator import cli
 
     command = compose_model(None, service)["services"][service]["command"]
     assert command[0] == "gridswarm"
@@ -167,7 +167,7 @@ def test_optional_services_use_options_their_command_has(service: str) -> None:
 def _option_help(command: str) -> str:
     import typer
 
-    from gridswarm import cli
+    from gridswarm.coordinator import cli
 
     return " ".join(str(getattr(p, "help", "") or "") for p in typer.main.get_command(cli.app).commands[command].params)
 

@@ -32,9 +32,9 @@ import pytest
 import zenoh
 
 from gridswarm.bus import open_session
-from gridswarm.config import Scenario
-from gridswarm.coordinator.launcher import Swarm, merge_recorder_report, resolve
-from gridswarm.coordinator.recording import iter_messages
+from gridswarm.config.scenario import Scenario
+from gridswarm.coordinator.launch.launcher import Swarm, merge_recorder_report, resolve
+from gridswarm.coordinator.record.reader import iter_messages
 from gridswarm.hardware import protocol as p
 from gridswarm.hardware.bridge import SIM_PER_BOARD_S
 from gridswarm.hardware.build import HERE, build

@@ -15,8 +15,8 @@ import time
 import numpy as np
 import pytest
 
-from gridswarm.hardware.board import Board
 from gridswarm.hardware.build import Artifacts, build, firmware_size
+from gridswarm.hardware.led_board import Board
 from gridswarm.hardware.protocol import AckStatus, Mode, Param, encode_set
 from gridswarm.hardware.simavr import SimBoard, phase_lead, read_trace
 

@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gridswarm.coordinator.attack_audit import read_log
-from gridswarm.coordinator.attack_experiment import emulated
-from gridswarm.coordinator.attack_response import deviation, predicted_deviation
-from gridswarm.coordinator.ch2_metrics import Trace, read_trace
-from gridswarm.coordinator.launcher import launch, resolve
+from gridswarm.coordinator.attack.audit import read_log
+from gridswarm.coordinator.attack.experiment import emulated
+from gridswarm.coordinator.attack.response import deviation, predicted_deviation
+from gridswarm.coordinator.launch.launcher import launch, resolve
+from gridswarm.coordinator.thesis.ch2.metrics import Trace, read_trace
 
 pytestmark = pytest.mark.timeout(180)
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"

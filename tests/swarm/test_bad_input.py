@@ -13,7 +13,7 @@ import pytest
 import zenoh
 
 from gridswarm.bus import open_session
-from gridswarm.coordinator.launcher import launch, resolve
+from gridswarm.coordinator.launch.launcher import launch, resolve
 from gridswarm.names import key
 from gridswarm.participants import Presence
 from gridswarm.wire import encode

@@ -23,7 +23,7 @@ from gridswarm.claims import (
     claimant_key,
     lease,
 )
-from gridswarm.config import BusConfig
+from gridswarm.config.scenario import BusConfig
 from gridswarm.wire import decode, encode
 
 pytestmark = pytest.mark.timeout(120)  # a cap for a loaded machine; ~7 s when quiet

@@ -16,9 +16,9 @@ import pytest
 from conftest import processes_mentioning
 
 from gridswarm.agents.kuramoto import STATE  # registers kuramoto.state
-from gridswarm.coordinator.launcher import launch, resolve
-from gridswarm.coordinator.recorder import McapRecorder, RecorderWriteError
-from gridswarm.coordinator.recover import recover
+from gridswarm.coordinator.launch.launcher import launch, resolve
+from gridswarm.coordinator.record.mcap_writer import McapRecorder, RecorderWriteError
+from gridswarm.coordinator.record.recover import recover
 from gridswarm.errors import ProcessFailedError
 from gridswarm.wire import encode
 

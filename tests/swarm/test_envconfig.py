@@ -14,7 +14,7 @@ import pytest
 from conftest import ROOT, SCENARIOS, summary
 
 from gridswarm.bus import free_tcp_endpoint
-from gridswarm.envconfig import EnvConfig, child_environ, load, markdown_table, out_dir, scenario_args
+from gridswarm.config.environ import EnvConfig, child_environ, load, markdown_table, out_dir, scenario_args
 from gridswarm.errors import ConfigError
 
 pytestmark = pytest.mark.timeout(120)  # a cap for a loaded machine
@@ -79,7 +79,7 @@ def integrated() -> None:
     """`gridswarm run` reads GRIDSWARM_* once gridswarm/cli.py and coordinator/launcher.py take issue 9's changes."""
     import typer
 
-    from gridswarm import cli
+    from gridswarm.coordinator import cli
 
     helps = " ".join(str(getattr(p, "help", "") or "") for p in typer.main.get_command(cli.app).commands["run"].params)
     if "GRIDSWARM_SCENARIO" not in helps:
@@ -88,7 +88,7 @@ def integrated() -> None:
 
 def _run_with(environ: dict[str, str], *args: str) -> subprocess.CompletedProcess[str]:
     base = {k: v for k, v in os.environ.items() if not k.startswith("GRIDSWARM_")}
-    return subprocess.run([sys.executable, "-m", "gridswarm.cli", "run", *args], env={**base, **environ},
+    return subprocess.run([sys.executable, "-m", "gridswarm", "run", *args], env={**base, **environ},
                           capture_output=True, text=True, timeout=80, check=False)
 
 
@@ -106,7 +106,7 @@ def test_the_launcher_takes_scenario_out_and_overrides_from_the_environment(tmp_
 @pytest.mark.usefixtures("integrated")
 def test_the_launcher_joins_a_router_named_by_gridswarm_router(tmp_path: Path) -> None:
     endpoint = free_tcp_endpoint()
-    router = subprocess.Popen([sys.executable, "-m", "gridswarm.cli", "router", "--listen", endpoint],
+    router = subprocess.Popen([sys.executable, "-m", "gridswarm", "router", "--listen", endpoint],
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         assert router.stdout is not None and "listening on" in router.stdout.readline()

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from conftest import SCENARIOS, gridswarm, summary
 
-from gridswarm.coordinator.launcher import launch, resolve
+from gridswarm.coordinator.launch.launcher import launch, resolve
 
 pytestmark = pytest.mark.timeout(60)
 

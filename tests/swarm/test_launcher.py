@@ -13,13 +13,13 @@ import psutil
 import pytest
 from conftest import gridswarm, processes_mentioning, summary
 
-from gridswarm.coordinator.recording import is_complete, iter_messages
+from gridswarm.coordinator.record.reader import is_complete, iter_messages
 
 pytestmark = pytest.mark.timeout(120)
 
 
 def _start(out: Path, scenario: Path, *sets: str) -> subprocess.Popen[str]:
-    args = [sys.executable, "-m", "gridswarm.cli", "run", str(scenario), "--out", str(out)]
+    args = [sys.executable, "-m", "gridswarm", "run", str(scenario), "--out", str(out)]
     for s in sets:
         args += ["--set", s]
     return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -14,10 +14,10 @@ from typing import Any
 import pytest
 from conftest import gridswarm, processes_mentioning
 
-from gridswarm.config import scenario_from_dict
-from gridswarm.coordinator import netns
-from gridswarm.coordinator.netns import NetCommandError, NetUnavailable, bring_up, namespaces, tear_down
-from gridswarm.coordinator.netplan import RealNetwork, plan
+from gridswarm.config.scenario import scenario_from_dict
+from gridswarm.coordinator.net import netns
+from gridswarm.coordinator.net.netns import NetCommandError, NetUnavailable, bring_up, namespaces, tear_down
+from gridswarm.coordinator.net.plan import RealNetwork, plan
 
 pytestmark = pytest.mark.timeout(180)  # a few s idle; CLI start-up is slow when the machine is loaded
 

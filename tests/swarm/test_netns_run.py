@@ -21,10 +21,10 @@ import numpy as np
 import pytest
 from conftest import processes_mentioning
 
-from gridswarm.coordinator import launcher
-from gridswarm.coordinator.netns import STATE_DIR, NetUnavailable, namespaces, require, run
-from gridswarm.coordinator.netplan import real_network, run_tag
-from gridswarm.coordinator.recording import iter_messages
+from gridswarm.coordinator.launch import launcher
+from gridswarm.coordinator.net.netns import STATE_DIR, NetUnavailable, namespaces, require, run
+from gridswarm.coordinator.net.plan import real_network, run_tag
+from gridswarm.coordinator.record.reader import iter_messages
 
 pytestmark = [pytest.mark.timeout(240)]  # ~20 s idle; process start-up alone takes minutes at load 100
 

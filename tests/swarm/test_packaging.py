@@ -46,7 +46,8 @@ _NOT_SOURCE = shutil.ignore_patterns(
 # Run by each venv's interpreter from a folder outside the source tree; prints what it imported and from where.
 _PROBE = r"""
 import importlib.metadata, importlib.util, json, sys
-import gridswarm, gridswarm.cli, gridswarm.agents.kuramoto, gridswarm.coordinator.launcher, gridswarm.scenarios
+import gridswarm, gridswarm.coordinator.cli, gridswarm.agents.kuramoto, gridswarm.scenarios
+import gridswarm.coordinator.launch.launcher
 import gridswarm.hardware
 
 def origin(name):
@@ -249,7 +250,7 @@ def test_wheel_imports_from_the_venv(wheel_venv: Path, tmp_path: Path) -> None:
     package = Path(seen["modules"]["gridswarm"]).parent
     assert package.parent.name == "site-packages", package
     assert Path(seen["modules"]["gridswarm.agents.kuramoto"]) == package / "agents/kuramoto.py"
-    assert Path(seen["modules"]["gridswarm.coordinator.launcher"]) == package / "coordinator/launcher.py"
+    assert Path(seen["modules"]["gridswarm.coordinator.launch.launcher"]) == package / "coordinator/launcher.py"
     assert Path(seen["scenario"]) == package / "scenarios/kuramoto.toml"
     for name, where in seen["top_level"].items():
         assert where is None or not _inside(where, wheel_venv), (
@@ -268,7 +269,7 @@ def test_wheel_engine_run(wheel_venv: Path, tmp_path: Path) -> None:
 
 
 def test_wheel_multiprocess_run(wheel_venv: Path, tmp_path: Path) -> None:
-    """Lockstep starts each agent as ``python -m gridswarm.cli agent``: those processes must find the wheel too."""
+    """Lockstep starts each agent as ``python -m gridswarm agent``: those processes must find the wheel too."""
     scenario = _probe(wheel_venv / "bin" / "python", cwd=tmp_path)["scenario"]
     out = tmp_path / "out"
     _run(
@@ -317,7 +318,7 @@ def test_editable_imports_from_the_source_tree(editable_venv: Path, tmp_path: Pa
     modules = {name: Path(file).resolve() for name, file in seen["modules"].items()}
     assert modules["gridswarm"] == ROOT / "gridswarm/__init__.py"
     assert modules["gridswarm.agents.kuramoto"] == ROOT / "agents/kuramoto.py"
-    assert modules["gridswarm.coordinator.launcher"] == ROOT / "coordinator/launcher.py"
+    assert modules["gridswarm.coordinator.launch.launcher"] == ROOT / "coordinator/launcher.py"
     assert modules["gridswarm.hardware"] == ROOT / "hardware/__init__.py"
     assert modules["gridswarm.scenarios"] == ROOT / "scenarios/__init__.py"
     assert Path(seen["scenario"]).resolve() == ROOT / "scenarios/kuramoto.toml"

@@ -21,8 +21,8 @@ from mcap.reader import make_reader
 from mcap.stream_reader import CRCValidationError
 
 from gridswarm.agents.kuramoto import STATE  # registers kuramoto.state
-from gridswarm.coordinator.recorder import McapRecorder
-from gridswarm.coordinator.recording import (
+from gridswarm.coordinator.record.mcap_writer import McapRecorder
+from gridswarm.coordinator.record.reader import (
     RAW,
     RecordingError,
     attachments,
@@ -254,7 +254,7 @@ def test_damaged_chunk_is_an_error_not_a_truncation(recorded: Path, tmp_path: Pa
 CHILD = """
 import json, signal, sys, time
 import gridswarm.agents.kuramoto
-from gridswarm.coordinator.recorder import McapRecorder
+from gridswarm.coordinator.record.mcap_writer import McapRecorder
 from gridswarm.wire import encode
 
 path, mode = sys.argv[1], sys.argv[2]

@@ -10,7 +10,7 @@ import pytest
 from conftest import gridswarm
 from test_recording import _child, _seqs
 
-from gridswarm.coordinator.recording import is_complete, iter_messages
+from gridswarm.coordinator.record.reader import is_complete, iter_messages
 
 pytestmark = pytest.mark.timeout(60)
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gridswarm.relay import Hold, Relay, RelayLink
+from gridswarm.coordinator.net.relay import Hold, Relay, RelayLink
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -124,7 +124,7 @@ def test_relay_process_serves_until_sigint_and_writes_statistics(tmp_path: Path)
         link = RelayLink("p", ("127.0.0.1", 0), ("127.0.0.1", port), Hold(0.02), Hold(0.02))
         spec.write_text(json.dumps({"links": [link.to_dict()]}))
         stats_path = tmp_path / "stats.json"
-        proc = subprocess.Popen([sys.executable, "-m", "gridswarm.relay", str(spec), str(stats_path)],
+        proc = subprocess.Popen([sys.executable, "-m", "gridswarm.coordinator.net.relay", str(spec), str(stats_path)],
                                 stdout=subprocess.PIPE, text=True)
         try:
             ready = proc.stdout.readline().split()

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from conftest import SCENARIOS, gridswarm
 
-from gridswarm.coordinator.launcher import launch, resolve
-from gridswarm.coordinator.recording import iter_messages, trajectories
-from gridswarm.coordinator.replay import replay_to_rerun, window
-from gridswarm.coordinator.rerun_sink import Target, read_rrd
+from gridswarm.coordinator.launch.launcher import launch, resolve
+from gridswarm.coordinator.record.reader import iter_messages, trajectories
+from gridswarm.coordinator.replay.play import replay_to_rerun, window
+from gridswarm.coordinator.view.rerun_sink import Target, read_rrd
 
 pytestmark = pytest.mark.timeout(120)
 

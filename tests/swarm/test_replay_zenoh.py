@@ -18,8 +18,8 @@ from conftest import gridswarm
 
 from gridswarm.agents.kuramoto import STATE
 from gridswarm.bus import free_tcp_endpoint
-from gridswarm.coordinator.recorder import McapRecorder
-from gridswarm.coordinator.recording import REJECTED_SUFFIX, iter_messages
+from gridswarm.coordinator.record.mcap_writer import McapRecorder
+from gridswarm.coordinator.record.reader import REJECTED_SUFFIX, iter_messages
 from gridswarm.messages import TICK
 from gridswarm.wire import encode
 
@@ -33,7 +33,7 @@ RUN = "replay-test"
 SUBSCRIBER = r"""
 import json, sys, time
 from gridswarm.bus import open_session
-from gridswarm.config import BusConfig
+from gridswarm.config.scenario import BusConfig
 endpoint, expected, idle = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
 got = []
 with open_session(BusConfig(rendezvous=endpoint)) as session:

@@ -10,10 +10,10 @@ import pytest
 from conftest import SCENARIOS, gridswarm, summary
 
 from gridswarm.agents.kuramoto import order_parameter
-from gridswarm.coordinator.engine import simulate
-from gridswarm.coordinator.launcher import launch, resolve
-from gridswarm.coordinator.report_metrics import lock_time, metrics, read_recording
-from gridswarm.coordinator.rerun_snapshot import order_parameter as order_parameter_rows
+from gridswarm.coordinator.launch.engine import simulate
+from gridswarm.coordinator.launch.launcher import launch, resolve
+from gridswarm.coordinator.report.metrics import lock_time, metrics, read_recording
+from gridswarm.coordinator.view.snapshot import order_parameter as order_parameter_rows
 
 pytestmark = pytest.mark.timeout(120)
 

@@ -13,9 +13,9 @@ import pytest
 from conftest import processes_mentioning, summary
 from test_launcher import _start, _stepping, _wait_for_agents
 
-from gridswarm.coordinator.engine import simulate
-from gridswarm.coordinator.launcher import resolve
-from gridswarm.coordinator.recording import trajectories
+from gridswarm.coordinator.launch.engine import simulate
+from gridswarm.coordinator.launch.launcher import resolve
+from gridswarm.coordinator.record.reader import trajectories
 
 pytestmark = pytest.mark.timeout(150)
 

@@ -25,7 +25,7 @@ def test_the_run_survives_a_router_restart(tmp_path: Path, kuramoto: Path) -> No
     (router,) = [p for p in processes_mentioning(str(out)) if "router" in p.cmdline()]
     router.send_signal(signal.SIGKILL)
     time.sleep(1.0)
-    command = [sys.executable, "-m", "gridswarm.cli", "router", "--scenario", str(out / "scenario.toml")]
+    command = [sys.executable, "-m", "gridswarm", "router", "--scenario", str(out / "scenario.toml")]
     again = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         _, err = proc.communicate(timeout=90)

@@ -9,7 +9,7 @@ import pytest
 from conftest import gridswarm, summary
 
 from gridswarm.agents.kuramoto import order_parameter
-from gridswarm.coordinator.recording import iter_messages, trajectories
+from gridswarm.coordinator.record.reader import iter_messages, trajectories
 
 pytestmark = pytest.mark.timeout(180)
 

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from conftest import gridswarm, processes_mentioning, summary
 
-from gridswarm.config import load_scenario
-from gridswarm.coordinator.engine import simulate
-from gridswarm.coordinator.faults import planned
-from gridswarm.coordinator.launcher import resolve
-from gridswarm.coordinator.recording import trajectories
+from gridswarm.config.scenario import load_scenario
+from gridswarm.coordinator.launch.engine import simulate
+from gridswarm.coordinator.launch.faults import planned
+from gridswarm.coordinator.launch.launcher import resolve
+from gridswarm.coordinator.record.reader import trajectories
 from gridswarm.errors import ConfigError
 
 pytestmark = pytest.mark.timeout(150)

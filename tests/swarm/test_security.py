@@ -11,10 +11,10 @@ import pytest
 import zenoh
 
 from gridswarm.bus import open_session
-from gridswarm.coordinator.launcher import launch, resolve, with_new_credentials
+from gridswarm.coordinator.launch.launcher import launch, resolve, with_new_credentials
 from gridswarm.names import key
 from gridswarm.participants import Presence
-from gridswarm.security import Credentials, sign, verify
+from gridswarm.security.auth import Credentials, sign, verify
 from gridswarm.wire import encode
 
 pytestmark = pytest.mark.timeout(120)

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from conftest import gridswarm
 
-from gridswarm.coordinator.sweep import SweepError, overrides_for, parse_axis
+from gridswarm.coordinator.sweep.grid import SweepError, overrides_for, parse_axis
 
 pytestmark = pytest.mark.timeout(120)
 

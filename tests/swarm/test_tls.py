@@ -15,11 +15,11 @@ import zenoh
 from conftest import wait_port
 
 from gridswarm.bus import BusError, Login, open_session, zenoh_config
-from gridswarm.coordinator.launcher import launch, resolve, with_new_credentials
+from gridswarm.coordinator.launch.launcher import launch, resolve, with_new_credentials
 from gridswarm.names import key
 from gridswarm.participants import Presence
-from gridswarm.security import VIEWER, Credentials, transport_login
-from gridswarm.tls import TlsError, issue, settings, tls_folder
+from gridswarm.security.auth import VIEWER, Credentials, transport_login
+from gridswarm.security.tls import TlsError, issue, settings, tls_folder
 from gridswarm.wire import encode
 
 pytestmark = pytest.mark.timeout(120)

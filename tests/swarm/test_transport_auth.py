@@ -13,10 +13,10 @@ import zenoh
 from conftest import wait_port
 
 from gridswarm.bus import BusError, open_session
-from gridswarm.coordinator.launcher import launch, resolve, with_new_credentials
+from gridswarm.coordinator.launch.launcher import launch, resolve, with_new_credentials
 from gridswarm.names import key
 from gridswarm.participants import Presence
-from gridswarm.security import VIEWER, Credentials
+from gridswarm.security.auth import VIEWER, Credentials
 from gridswarm.wire import encode
 
 pytestmark = pytest.mark.timeout(120)

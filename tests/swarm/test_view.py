@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 from conftest import SCENARIOS, summary
 
-from gridswarm.coordinator.launcher import launch, resolve
-from gridswarm.coordinator.recording import trajectories
-from gridswarm.coordinator.replay import replay_to_rerun
-from gridswarm.coordinator.report_metrics import metrics, read_recording
-from gridswarm.coordinator.rerun_sink import Target, read_rrd
+from gridswarm.coordinator.launch.launcher import launch, resolve
+from gridswarm.coordinator.record.reader import trajectories
+from gridswarm.coordinator.replay.play import replay_to_rerun
+from gridswarm.coordinator.report.metrics import metrics, read_recording
+from gridswarm.coordinator.view.rerun_sink import Target, read_rrd
 
 pytestmark = pytest.mark.timeout(150)
 
@@ -32,7 +32,7 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> Path:
     scenario = resolve(SCENARIOS / "kuramoto.toml", "lockstep", None)
     (out / "view.toml").write_text(scenario.text)
     viewer = subprocess.Popen(
-        [sys.executable, "-m", "gridswarm.cli", "view", "--scenario", str(out / "view.toml"),
+        [sys.executable, "-m", "gridswarm", "view", "--scenario", str(out / "view.toml"),
          "--save", str(out / "live.rrd"), "--duration", "120", "--report", str(out / "viewer.json"),
          "--ready-file", str(out / "viewer.ready")],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True,

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gridswarm.agents.generator_network import bus_admittance, load_andes, network_case, shipped_case
-from gridswarm.coordinator.ch4_andes import validate
+from gridswarm.agents.generator.network import bus_admittance, load_andes, network_case, shipped_case
+from gridswarm.coordinator.thesis.ch4.andes import validate
 
 pytestmark = pytest.mark.timeout(300)  # the first ANDES load generates code: slow on a busy machine
 TF = 4.0  # s: the trip at 2 s and two seconds of the swing after it, at ANDES's tstep = 2 ms (2 000 steps)
@@ -97,8 +97,8 @@ def test_nothing_landed_in_home(result: dict, home: Path) -> None:
 def test_the_imported_case_runs_as_agents(home: Path) -> None:
     """The importer's table drives the family: engine run of the Kundur case, no disturbance: the power-flow
     angles are its equilibrium, so nothing moves (to round-off)."""
-    from gridswarm.config import scenario_from_dict
-    from gridswarm.coordinator.engine import simulate
+    from gridswarm.config.scenario import scenario_from_dict
+    from gridswarm.coordinator.launch.engine import simulate
 
     case = network_case(load_andes(*shipped_case("kundur")))
     sc = scenario_from_dict({"run": {"name": "andes-kundur", "family": "generator", "dt": 0.01, "duration": 1.0},

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from conftest import SCENARIOS, gridswarm, summary
 
-from gridswarm.coordinator.ch2_metrics import Trace, read_trace
-from gridswarm.coordinator.recording import iter_messages
+from gridswarm.coordinator.record.reader import iter_messages
+from gridswarm.coordinator.thesis.ch2.metrics import Trace, read_trace
 
 pytestmark = pytest.mark.timeout(180)
 

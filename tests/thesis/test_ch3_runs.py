@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from conftest import SCENARIOS, gridswarm, summary
 
-from gridswarm.config import load_scenario
-from gridswarm.coordinator import ch3_metrics as cm
-from gridswarm.coordinator.engine import simulate
+from gridswarm.config.scenario import load_scenario
+from gridswarm.coordinator.launch.engine import simulate
+from gridswarm.coordinator.thesis.ch3 import metrics as cm
 from gridswarm.family import family
 
 pytestmark = pytest.mark.timeout(150)

@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gridswarm.agents.generator_stability import locked_states, pair_restoring
-from gridswarm.agents.generator_systems import kundur
-from gridswarm.coordinator import ch4_bifurcation as bif
-from gridswarm.coordinator.ch4_systems import population_run, three_area_run
+from gridswarm.agents.generator.stability import locked_states, pair_restoring
+from gridswarm.agents.generator.systems import kundur
+from gridswarm.coordinator.thesis.ch4 import bifurcation as bif
+from gridswarm.coordinator.thesis.ch4.systems import population_run, three_area_run
 
 pytestmark = pytest.mark.timeout(120)
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from conftest import SCENARIOS, gridswarm, summary
 
-from gridswarm.coordinator.recording import trajectories
+from gridswarm.coordinator.record.reader import trajectories
 
 pytestmark = pytest.mark.timeout(240)
 TRIP_S = 5.0  # scenarios/ch4_tie_trip.toml

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gridswarm.config import load_scenario
-from gridswarm.coordinator.attack import _Old, false_value, gaussian
-from gridswarm.coordinator.attack_launch import check_attacks
+from gridswarm.config.scenario import load_scenario
+from gridswarm.coordinator.attack.attacker import _Old, false_value, gaussian
+from gridswarm.coordinator.attack.launch import check_attacks
 from gridswarm.errors import ConfigError
 from gridswarm.wire import Envelope
 

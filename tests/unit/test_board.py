@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from conftest import gridswarm, summary
 
-from gridswarm.board import BoardInbox, board_entry, exchange_of
-from gridswarm.config import load_scenario
-from gridswarm.coordinator.recording import iter_messages, trajectories
+from gridswarm.config.scenario import load_scenario
+from gridswarm.coordinator.record.reader import iter_messages, trajectories
 from gridswarm.errors import ConfigError, StepTimeoutError
+from gridswarm.state_board import BoardInbox, board_entry, exchange_of
 from gridswarm.wire import DropCounter
 
 pytestmark = pytest.mark.timeout(180)
@@ -107,7 +107,7 @@ def test_a_malformed_board_is_counted_and_the_step_times_out_clearly() -> None:
 
 def test_a_board_of_10000_agents_passes_the_agents_tick_limit_and_nothing_else_does() -> None:
     import gridswarm.messages  # noqa: F401  (registers coord.tick)
-    from gridswarm.board import parse_entry, tick_max_bytes
+    from gridswarm.state_board import parse_entry, tick_max_bytes
     from gridswarm.wire import MAX_PAYLOAD_BYTES, Rejected, decode, encode
 
     n, phases = 10_000, np.random.default_rng(1).random(10_000)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from gridswarm.config import load_scenario
+from gridswarm.config.scenario import load_scenario
 from gridswarm.errors import ConfigError
 from gridswarm.timeline import refs_at, step_refs
 

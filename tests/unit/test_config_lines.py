@@ -13,8 +13,8 @@ from typing import Any
 
 import pytest
 
-from gridswarm.config import load_scenario
-from gridswarm.config_locate import locate, nearest
+from gridswarm.config.locate import locate, nearest
+from gridswarm.config.scenario import load_scenario
 from gridswarm.errors import ConfigError
 
 pytestmark = pytest.mark.timeout(30)

@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from gridswarm.agents.kuramoto import STATE
-from gridswarm.neighbours import NeighbourTable
+from gridswarm.runtime.neighbours import NeighbourTable
 from gridswarm.wire import Envelope, Rejected, decode, encode
 
 pytestmark = pytest.mark.timeout(300)

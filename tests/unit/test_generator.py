@@ -8,19 +8,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gridswarm.agents.generator import FAMILY, GeneratorParams, natural_frequencies
-from gridswarm.agents.generator_model import (
+from gridswarm.agents.generator.family import FAMILY, GeneratorParams, natural_frequencies
+from gridswarm.agents.generator.model import (
     acceleration,
     mean_field_step,
     rk4_step,
     signed_coupling,
     simulate_rows,
 )
-from gridswarm.agents.generator_stability import jacobian, lock_budget
-from gridswarm.agents.generator_systems import kundur
-from gridswarm.config import load_scenario
-from gridswarm.coordinator.ch4_kundur import kundur_run
-from gridswarm.coordinator.engine import neighbour_inputs, simulate
+from gridswarm.agents.generator.stability import jacobian, lock_budget
+from gridswarm.agents.generator.systems import kundur
+from gridswarm.config.scenario import load_scenario
+from gridswarm.coordinator.launch.engine import neighbour_inputs, simulate
+from gridswarm.coordinator.thesis.ch4.kundur import kundur_run
 
 pytestmark = pytest.mark.timeout(90)
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"

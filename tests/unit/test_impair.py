@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from conftest import gridswarm
 
-from gridswarm.config import NetConfig
-from gridswarm.coordinator.recording import iter_messages, trajectories
+from gridswarm.config.scenario import NetConfig
+from gridswarm.coordinator.record.reader import iter_messages, trajectories
 from gridswarm.impair import Impairment, uniform
 
 pytestmark = pytest.mark.timeout(120)

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 from conftest import SCENARIOS
 
-from gridswarm.agents.inverter import FAMILY, CapiUtility
-from gridswarm.agents.inverter_model import columns, disturbance
-from gridswarm.agents.inverter_network import build, kron_reduce, load_angle, susceptance_laplacian
-from gridswarm.config import load_scenario
-from gridswarm.coordinator.ch2_metrics import FREQUENCY_BAND, SHARING_BAND, Trace, settling_time, sharing_error
-from gridswarm.coordinator.engine import neighbour_inputs, simulate
+from gridswarm.agents.inverter.family import FAMILY, CapiUtility
+from gridswarm.agents.inverter.model import columns, disturbance
+from gridswarm.agents.inverter.network import build, kron_reduce, load_angle, susceptance_laplacian
+from gridswarm.config.scenario import load_scenario
+from gridswarm.coordinator.launch.engine import neighbour_inputs, simulate
+from gridswarm.coordinator.thesis.ch2.metrics import FREQUENCY_BAND, SHARING_BAND, Trace, settling_time, sharing_error
 from gridswarm.errors import ConfigError
 
 pytestmark = pytest.mark.timeout(90)

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from gridswarm.agents.kuramoto import KuramotoFamily, derivative, order_parameter
-from gridswarm.config import load_scenario
-from gridswarm.coordinator.engine import neighbour_inputs, simulate
+from gridswarm.config.scenario import load_scenario
+from gridswarm.coordinator.launch.engine import neighbour_inputs, simulate
 
 pytestmark = pytest.mark.timeout(60)
 

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from gridswarm.agents.kuramoto import STATE
+from gridswarm.batch import batch_body, batch_type
 from gridswarm.errors import StepTimeoutError
-from gridswarm.neighbours import NeighbourTable
-from gridswarm.shards import batch_body, batch_type
+from gridswarm.runtime.neighbours import NeighbourTable
 from gridswarm.wire import encode
 
 pytestmark = pytest.mark.timeout(30)

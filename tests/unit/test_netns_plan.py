@@ -7,8 +7,8 @@ from typing import Any
 
 import pytest
 
-from gridswarm.config import scenario_from_dict
-from gridswarm.coordinator.netplan import NetPlanError, RealNetwork, plan
+from gridswarm.config.scenario import scenario_from_dict
+from gridswarm.coordinator.net.plan import NetPlanError, RealNetwork, plan
 
 pytestmark = pytest.mark.timeout(30)
 
@@ -74,8 +74,8 @@ def test_peer_mode_and_the_engine_are_refused() -> None:
 def test_children_run_in_their_namespaces_agents_against_their_relay(tmp_path: Path) -> None:
     p = plan(_scenario([]))
     net = RealNetwork(p, tmp_path)
-    agent = net.wrap(["python", "-m", "gridswarm.cli", "agent", "--scenario", "s.toml", "--id", "kuramoto/3"])
+    agent = net.wrap(["python", "-m", "gridswarm", "agent", "--scenario", "s.toml", "--id", "kuramoto/3"])
     u = p.uplink_of("kuramoto/3")
     assert agent[:4] == ["ip", "netns", "exec", u.ns]
     assert agent[-2:] == ["--set", f'bus.connect=["tcp/{u.hub_addr}:7000"]']
-    assert net.wrap(["python", "-m", "gridswarm.cli", "router"])[:4] == ["ip", "netns", "exec", p.hub]
+    assert net.wrap(["python", "-m", "gridswarm", "router"])[:4] == ["ip", "netns", "exec", p.hub]

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gridswarm.coordinator.replay_decode import columns, state_columns
-from gridswarm.coordinator.replay_read import joined
+from gridswarm.coordinator.record.bulk import joined
+from gridswarm.coordinator.record.columns import columns, state_columns
 from gridswarm.wire import encode
 
 pytestmark = pytest.mark.timeout(30)

@@ -9,11 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gridswarm.agents import tcl_delayc as dc
-from gridswarm.agents.tcl import FAMILY as TCL
-from gridswarm.config import load_scenario
-from gridswarm.coordinator import ch3_averaging, ch3_phase
-from gridswarm.coordinator.thesis import Row
+from gridswarm.agents.tcl import delayc as dc
+from gridswarm.agents.tcl.family import FAMILY as TCL
+from gridswarm.config.scenario import load_scenario
+from gridswarm.coordinator.thesis.ch3 import averaging as ch3_averaging
+from gridswarm.coordinator.thesis.ch3 import phase as ch3_phase
+from gridswarm.coordinator.thesis.rows import Row
 
 pytestmark = pytest.mark.timeout(60)
 

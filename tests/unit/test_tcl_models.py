@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gridswarm.agents import tcl_models as m
-from gridswarm.agents.tcl_params import PHASE, S, UnitParams
-from gridswarm.config import load_scenario
-from gridswarm.coordinator import ch3_metrics as cm
-from gridswarm.coordinator.engine import neighbour_inputs, simulate
+from gridswarm.agents.tcl import models as m
+from gridswarm.agents.tcl.params import PHASE, S, UnitParams
+from gridswarm.config.scenario import load_scenario
+from gridswarm.coordinator.launch.engine import neighbour_inputs, simulate
+from gridswarm.coordinator.thesis.ch3 import metrics as cm
 from gridswarm.family import family
 
 pytestmark = pytest.mark.timeout(90)

@@ -7,9 +7,9 @@ import time
 
 import pytest
 
-from gridswarm.clock import ABORT, LockstepClock, Tick
 from gridswarm.errors import GridswarmError, RunAborted, StepTimeoutError
-from gridswarm.tickstep import TickStepper
+from gridswarm.runtime.clock import ABORT, LockstepClock, Tick
+from gridswarm.runtime.tickstep import TickStepper
 
 
 def stepper(steps: int, advance=None, timeout_s: float = 2.0) -> tuple[TickStepper, list[int]]:

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from gridswarm.agents.kuramoto import order_parameter as kuramoto_r
-from gridswarm.coordinator.rerun_convert import Converter, swarm_path
-from gridswarm.coordinator.rerun_snapshot import Snapshot, order_parameter
+from gridswarm.coordinator.view.convert import Converter, swarm_path
+from gridswarm.coordinator.view.snapshot import Snapshot, order_parameter
 
 pytestmark = pytest.mark.timeout(30)
 

@@ -16,8 +16,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from gridswarm.coordinator.ch2_metrics import Window, net_gain
-from gridswarm.coordinator.thesis import Row
+from gridswarm.coordinator.thesis.ch2.metrics import Window, net_gain
+from gridswarm.coordinator.thesis.rows import Row
 
 VARIANTS: dict[str, list[str]] = {
     "dapi": ["inverter.control=dapi"],

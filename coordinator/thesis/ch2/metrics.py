@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gridswarm.coordinator.recording import iter_messages
+from gridswarm.coordinator.record.reader import iter_messages
 
 FREQUENCY_BAND = 0.02  # of the step's droop-only frequency change
 CONSENSUS_BAND = 0.02  # of the same scale (the Ω change asked for)

@@ -16,13 +16,13 @@ from pathlib import Path
 import numpy as np
 
 from gridswarm import scenarios
-from gridswarm.agents.inverter import params_of
-from gridswarm.config import load_scenario
-from gridswarm.coordinator.ch2_experiments import EXPERIMENTS, FIRST_STEP, STEP_PU, VARIANTS, table_rows
-from gridswarm.coordinator.ch2_figures import figure_2_5, figure_rows, load_profile
-from gridswarm.coordinator.ch2_metrics import Trace, Window, gain_decay_rate, metrics, read_trace
-from gridswarm.coordinator.launcher import launch, resolve
-from gridswarm.coordinator.thesis import Row
+from gridswarm.agents.inverter.family import params_of
+from gridswarm.config.scenario import load_scenario
+from gridswarm.coordinator.launch.launcher import launch, resolve
+from gridswarm.coordinator.thesis.ch2.experiments import EXPERIMENTS, FIRST_STEP, STEP_PU, VARIANTS, table_rows
+from gridswarm.coordinator.thesis.ch2.figures import figure_2_5, figure_rows, load_profile
+from gridswarm.coordinator.thesis.ch2.metrics import Trace, Window, gain_decay_rate, metrics, read_trace
+from gridswarm.coordinator.thesis.rows import Row
 
 QUICK_DURATION = 45.0  # s: only the first load step
 FAULT = (30.0, 60.0)  # s, the link-down window of ch2_comm_fault.toml

@@ -8,11 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
-from gridswarm.agents.tcl_delayc import synchronized_reference
-from gridswarm.coordinator import ch3_figures as fig
-from gridswarm.coordinator import ch3_metrics as cm
-from gridswarm.coordinator.ch3_runs import HOUR, Run, engine
-from gridswarm.coordinator.thesis import Row
+from gridswarm.agents.tcl.delayc import synchronized_reference
+from gridswarm.coordinator.thesis.ch3 import figures as fig
+from gridswarm.coordinator.thesis.ch3 import metrics as cm
+from gridswarm.coordinator.thesis.ch3.runs import HOUR, Run, engine
+from gridswarm.coordinator.thesis.rows import Row
 
 # Case 2 of §3.5.1 (Table 3.2, set point 24 °C); Case 1 (Table 3.3) is the scenario's own
 CASE_2 = ["tcl.unit.setpoint_c=24.0", "tcl.unit.deadband_c=2.0", "tcl.unit.duty=[0.4812, 0.5354]",

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gridswarm.coordinator.recording import trajectories
+from gridswarm.coordinator.record.reader import trajectories
 
 Array = np.ndarray
 

@@ -8,12 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from gridswarm.agents import tcl_delayc as dc
-from gridswarm.agents import tcl_models as m
-from gridswarm.coordinator import ch3_figures as fig
-from gridswarm.coordinator import ch3_metrics as cm
-from gridswarm.coordinator.ch3_runs import HOUR, Run, engine
-from gridswarm.coordinator.thesis import Row
+from gridswarm.agents.tcl import delayc as dc
+from gridswarm.agents.tcl import models as m
+from gridswarm.coordinator.thesis.ch3 import figures as fig
+from gridswarm.coordinator.thesis.ch3 import metrics as cm
+from gridswarm.coordinator.thesis.ch3.runs import HOUR, Run, engine
+from gridswarm.coordinator.thesis.rows import Row
 from gridswarm.family import family
 
 PI_2 = math.pi / 2

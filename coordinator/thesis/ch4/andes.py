@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from gridswarm.agents.generator_model import acceleration, simulate_rows
-from gridswarm.agents.generator_network import NetworkCase, load_andes, network_case, shipped_case, shipped_trips
-from gridswarm.agents.generator_stability import jacobian, locked_state, oscillatory_modes
-from gridswarm.agents.generator_systems import System
+from gridswarm.agents.generator.model import acceleration, simulate_rows
+from gridswarm.agents.generator.network import NetworkCase, load_andes, network_case, shipped_case, shipped_trips
+from gridswarm.agents.generator.stability import jacobian, locked_state, oscillatory_modes
+from gridswarm.agents.generator.systems import System
 
 Array = np.ndarray
 DEG = 180.0 / np.pi

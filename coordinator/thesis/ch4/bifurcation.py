@@ -18,10 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gridswarm.agents.generator import area_offsets, natural_frequencies
-from gridswarm.agents.generator_model import area_order, rk4_step, simulate_rows, wrap
-from gridswarm.agents.generator_stability import Locked, locked_state, locked_states, pair_restoring
-from gridswarm.agents.generator_systems import KUNDUR_OMEGA, System, kundur
+from gridswarm.agents.generator.family import area_offsets, natural_frequencies
+from gridswarm.agents.generator.model import area_order, rk4_step, simulate_rows, wrap
+from gridswarm.agents.generator.stability import Locked, locked_state, locked_states, pair_restoring
+from gridswarm.agents.generator.systems import KUNDUR_OMEGA, System, kundur
 
 Array = np.ndarray
 SLIP_TOL = 1e-3  # rad/s: a phase difference moving slower than this is locked

@@ -14,10 +14,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from gridswarm.agents.generator_model import wrap
-from gridswarm.coordinator.ch4_bifurcation import Chimera, Sweep
-from gridswarm.coordinator.ch4_kundur import KundurRun, mode_shapes
-from gridswarm.coordinator.ch4_systems import ClusterRun
+from gridswarm.agents.generator.model import wrap
+from gridswarm.coordinator.thesis.ch4.bifurcation import Chimera, Sweep
+from gridswarm.coordinator.thesis.ch4.kundur import KundurRun, mode_shapes
+from gridswarm.coordinator.thesis.ch4.systems import ClusterRun
 
 COLORS = ("tab:blue", "tab:cyan", "tab:red", "tab:orange", "tab:green", "tab:olive")
 AREA_COLORS = ("tab:blue", "tab:red", "tab:green")

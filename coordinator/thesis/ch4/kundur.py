@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gridswarm.agents.generator import GeneratorParams, build_system, initial_state
-from gridswarm.agents.generator_model import mean_phase, signed_coupling, simulate_rows
-from gridswarm.agents.generator_stability import Locked, jacobian, lock_budget, locked_state, oscillatory_modes
+from gridswarm.agents.generator.family import GeneratorParams, build_system, initial_state
+from gridswarm.agents.generator.model import mean_phase, signed_coupling, simulate_rows
+from gridswarm.agents.generator.stability import Locked, jacobian, lock_budget, locked_state, oscillatory_modes
 
 Array = np.ndarray
 WINDOW_S = 10.0  # s averaged for the steady numbers

@@ -13,9 +13,13 @@ from pathlib import Path
 
 import numpy as np
 
-from gridswarm.agents.generator_systems import KUNDUR_K
-from gridswarm.coordinator import ch4_andes, ch4_bifurcation, ch4_figures, ch4_kundur, ch4_systems
-from gridswarm.coordinator.thesis import Row
+from gridswarm.agents.generator.systems import KUNDUR_K
+from gridswarm.coordinator.thesis.ch4 import andes as ch4_andes
+from gridswarm.coordinator.thesis.ch4 import bifurcation as ch4_bifurcation
+from gridswarm.coordinator.thesis.ch4 import figures as ch4_figures
+from gridswarm.coordinator.thesis.ch4 import kundur as ch4_kundur
+from gridswarm.coordinator.thesis.ch4 import systems as ch4_systems
+from gridswarm.coordinator.thesis.rows import Row
 
 Array = np.ndarray
 THESIS_KUNDUR = {1: (-3.12, 0.06), 2: (-2.60, 0.05)}  # §4.1.3: inter-area, intra-area phase difference, rad

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gridswarm.agents.generator import GeneratorParams, build_system, initial_state
-from gridswarm.agents.generator_model import (
+from gridswarm.agents.generator.family import GeneratorParams, build_system, initial_state
+from gridswarm.agents.generator.model import (
     area_order,
     mean_field_step,
     order_parameter,
@@ -20,7 +20,7 @@ from gridswarm.agents.generator_model import (
     simulate_rows,
     wrap,
 )
-from gridswarm.agents.generator_stability import lock_budget
+from gridswarm.agents.generator.stability import lock_budget
 
 Array = np.ndarray
 

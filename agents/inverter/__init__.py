@@ -1,0 +1,1 @@
+"""Microgrid inverters (thesis ch. 2): droop control with DAPI, RADAPI or CAPI secondary control."""

@@ -1,0 +1,1 @@
+"""Malicious data: the attacker process, its launch, and the audit of an attacked run."""

@@ -1,0 +1,1 @@
+"""docker-compose files that run a scenario as containers."""

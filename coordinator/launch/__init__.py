@@ -1,0 +1,1 @@
+"""Launching runs: the swarm of processes, the in-process engine, and the faults the launcher injects."""

@@ -1,0 +1,1 @@
+"""Real network effects: Linux namespaces, veth, nftables loss and a delaying relay (``--net real``)."""

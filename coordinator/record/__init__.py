@@ -1,0 +1,1 @@
+"""Recording: the recorder process, the MCAP writer and reading recordings back."""

@@ -1,0 +1,1 @@
+"""Replaying recordings into Rerun or back onto Zenoh."""

@@ -1,0 +1,1 @@
+"""Reports and summaries of a run, computed from its recording alone."""

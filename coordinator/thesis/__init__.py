@@ -1,0 +1,1 @@
+"""The thesis reproduced: every chapter's numbers beside ours (``gridswarm reproduce``)."""

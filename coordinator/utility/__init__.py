@@ -1,0 +1,1 @@
+"""The utility coordinator: announces the run, drives its steps, ends it and writes the summary."""

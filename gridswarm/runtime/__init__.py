@@ -1,0 +1,1 @@
+"""The agent runtime: the agent program, its clocks, neighbour tables, link statistics and resume."""

@@ -1,0 +1,1 @@
+"""Security of a run: message authentication (HMAC) and transport authentication (usrpwd, TLS)."""
