@@ -1,18 +1,17 @@
-"""Shared fixtures: every integration test runs real Zenoh sessions in separate OS processes."""
+"""Fixtures for every test folder, and the markers each folder's tests carry.
+
+Tests in ``swarm/``, ``hardware/`` and ``docker/`` start real Zenoh sessions or OS processes (marker ``swarm``);
+``unit/`` and ``thesis/`` run in-process — the quick subset, ``pytest -m "not swarm"``, is everything else.
+"""
 
 from __future__ import annotations
 
-import json
+import os
 import signal
-import socket
-import subprocess
-import sys
-import time
 from pathlib import Path
-from typing import Any
 
-import psutil
 import pytest
+from support import SCENARIOS
 
 # A test run started in the background by a non-interactive shell inherits SIGINT *ignored*, and so would every
 # process the tests start — the tests that stop a swarm with SIGINT would then wait for nothing. A handler (not
@@ -20,34 +19,23 @@ import pytest
 if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
-ROOT = Path(__file__).resolve().parents[1]
-SCENARIOS = ROOT / "scenarios"
+FOLDER_MARKERS = {"unit": (), "thesis": ("thesis",), "swarm": ("swarm",), "hardware": ("hardware", "swarm"),
+                  "docker": ("docker", "swarm")}
 
 
-def gridswarm(*args: str, timeout: float = 120, check: bool = True) -> subprocess.CompletedProcess[str]:
-    """Run the CLI as a user would (a subprocess), returning its output."""
-    proc = subprocess.run(
-        [sys.executable, "-m", "gridswarm", *args], capture_output=True, text=True, timeout=timeout, check=False
-    )
-    if check and proc.returncode != 0:
-        raise AssertionError(f"gridswarm {' '.join(args)} exited {proc.returncode}\n{proc.stdout}\n{proc.stderr}")
-    return proc
+def pytest_configure(config: pytest.Config) -> None:
+    """The quick subset says so to the tests that scale their work with it (the wire fuzz)."""
+    if "not swarm" in (config.option.markexpr or ""):
+        os.environ["GRIDSWARM_QUICK_TESTS"] = "1"
 
 
-def summary(out: Path) -> dict[str, Any]:
-    return json.loads((out / "summary.json").read_text())
-
-
-def processes_mentioning(marker: str) -> list[psutil.Process]:
-    """Live processes whose command line mentions ``marker`` (e.g. a run's output folder)."""
-    found = []
-    for p in psutil.process_iter(["cmdline", "status"]):
-        try:
-            if p.info["status"] != psutil.STATUS_ZOMBIE and any(marker in part for part in p.info["cmdline"] or []):
-                found.append(p)
-        except (psutil.NoSuchProcess, psutil.AccessDenied):
-            continue
-    return found
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        folder = Path(str(item.path)).relative_to(Path(__file__).parent).parts[0]
+        if folder not in FOLDER_MARKERS:
+            raise pytest.UsageError(f"{item.nodeid}: tests live in one of {sorted(FOLDER_MARKERS)}/")
+        for marker in FOLDER_MARKERS[folder]:
+            item.add_marker(marker)
 
 
 @pytest.fixture
@@ -55,14 +43,29 @@ def kuramoto() -> Path:
     return SCENARIOS / "kuramoto.toml"
 
 
-def wait_port(endpoint: str, timeout_s: float = 30) -> None:
-    """Until something accepts TCP connections on a Zenoh endpoint (``tcp/…`` or ``tls/…``)."""
-    host, _, port = endpoint.split("/", 1)[1].rpartition(":")
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        try:
-            socket.create_connection((host, int(port)), timeout=0.5).close()
-            return
-        except OSError:
-            time.sleep(0.05)
-    raise AssertionError(f"nothing listens on {endpoint}")
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> object:
+    """Outside the ``swarm`` marker a test runs in this process, its fixtures included: it may not open a Zenoh
+    session or start a program (``git``, for a recording's revision, excepted) — so the quick subset stays
+    quick and honest."""
+    if item.get_closest_marker("swarm") is not None:
+        return (yield)
+    import subprocess
+
+    import zenoh
+
+    def refuse(what: str) -> None:
+        raise AssertionError(f"{item.nodeid} {what}: move it to tests/swarm/ (marker swarm)")
+
+    popen_init = subprocess.Popen.__init__
+
+    def guarded_popen(self: subprocess.Popen, args: object, *a: object, **kw: object) -> None:
+        argv = [args] if isinstance(args, str | bytes) else list(args)  # type: ignore[call-overload]
+        if Path(str(argv[0])).name != "git":
+            refuse(f"starts a process ({argv[0]})")
+        popen_init(self, args, *a, **kw)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(subprocess.Popen, "__init__", guarded_popen)
+        mp.setattr(zenoh, "open", lambda *a, **kw: refuse("opens a Zenoh session"))
+        return (yield)

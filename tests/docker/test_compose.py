@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from conftest import ROOT, SCENARIOS, gridswarm
+from support import ROOT, SCENARIOS, gridswarm
 
 from gridswarm.bus import free_tcp_endpoint
 from gridswarm.config.scenario import load_scenario

@@ -16,7 +16,7 @@ from pathlib import Path
 import dockerfile
 import pytest
 import yaml
-from conftest import ROOT
+from support import ROOT
 
 pytestmark = pytest.mark.timeout(60)
 

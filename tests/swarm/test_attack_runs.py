@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import SCENARIOS
 
 from gridswarm.coordinator.attack.audit import read_log
 from gridswarm.coordinator.attack.experiment import emulated
@@ -17,7 +18,6 @@ from gridswarm.coordinator.launch.launcher import launch, resolve
 from gridswarm.coordinator.thesis.ch2.metrics import Trace, read_trace
 
 pytestmark = pytest.mark.timeout(180)
-SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 TWO_PI = 2 * math.pi
 
 

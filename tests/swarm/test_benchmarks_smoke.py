@@ -9,8 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
-
-BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+from support import BENCHMARKS
 
 pytestmark = pytest.mark.timeout(180)
 

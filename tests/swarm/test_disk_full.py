@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import processes_mentioning
+from support import processes_mentioning
 
 from gridswarm.agents.kuramoto import STATE  # registers kuramoto.state
 from gridswarm.coordinator.launch.launcher import launch, resolve

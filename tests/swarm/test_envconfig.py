@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import ROOT, SCENARIOS, summary
+from support import ROOT, SCENARIOS, summary
 
 from gridswarm.bus import free_tcp_endpoint
 from gridswarm.config.environ import EnvConfig, child_environ, load, markdown_table, out_dir, scenario_args

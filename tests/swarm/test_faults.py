@@ -8,9 +8,10 @@ from pathlib import Path
 
 import psutil
 import pytest
-from conftest import processes_mentioning, summary
-from test_launcher import _start as _run
-from test_launcher import _stepping, _wait_for_agents
+from support import processes_mentioning, summary
+from support import start_run as _run
+from support import wait_for_agents as _wait_for_agents
+from support import wait_stepping as _stepping
 
 pytestmark = pytest.mark.timeout(120)
 

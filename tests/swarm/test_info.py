@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 import pytest
-from conftest import SCENARIOS, gridswarm, summary
+from support import SCENARIOS, gridswarm, summary
 
 from gridswarm.coordinator.launch.launcher import launch, resolve
 

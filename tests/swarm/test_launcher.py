@@ -4,52 +4,22 @@ shows its stderr; client mode through `gridswarm router` runs the same scenario.
 from __future__ import annotations
 
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
-import psutil
 import pytest
-from conftest import gridswarm, processes_mentioning, summary
+from support import gridswarm, processes_mentioning, start_run, summary, wait_for_agents, wait_stepping
 
 from gridswarm.coordinator.record.reader import is_complete, iter_messages
 
 pytestmark = pytest.mark.timeout(120)
 
 
-def _start(out: Path, scenario: Path, *sets: str) -> subprocess.Popen[str]:
-    args = [sys.executable, "-m", "gridswarm", "run", str(scenario), "--out", str(out)]
-    for s in sets:
-        args += ["--set", s]
-    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def _wait_for_agents(out: Path, n: int, timeout_s: float = 40) -> list[psutil.Process]:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        agents = [p for p in processes_mentioning(str(out)) if "agent" in p.cmdline()]
-        if len(agents) == n and (out / "logs").exists():
-            return agents
-        time.sleep(0.1)
-    raise AssertionError(f"{n} agent processes did not appear")
-
-
-def _stepping(out: Path, timeout_s: float = 40) -> None:
-    log = out / "logs" / "coordinator.log"
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if log.exists() and "ready after" in log.read_text():
-            return
-        time.sleep(0.1)
-    raise AssertionError("the run never started stepping")
-
-
 def test_sigint_stops_everything_and_leaves_a_complete_recording(tmp_path: Path, kuramoto: Path) -> None:
     out = tmp_path / "run"
-    proc = _start(out, kuramoto, "run.mode=realtime", "run.duration=60", "kuramoto.n=4")
-    _wait_for_agents(out, 4)
-    _stepping(out)
+    proc = start_run(out, kuramoto, "run.mode=realtime", "run.duration=60", "kuramoto.n=4")
+    wait_for_agents(out, 4)
+    wait_stepping(out)
     time.sleep(1.0)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
@@ -63,9 +33,9 @@ def test_sigint_stops_everything_and_leaves_a_complete_recording(tmp_path: Path,
 
 def test_an_agent_that_dies_fails_the_run_with_its_stderr(tmp_path: Path, kuramoto: Path) -> None:
     out = tmp_path / "run"
-    proc = _start(out, kuramoto, "run.mode=realtime", "run.duration=60", "kuramoto.n=4")
-    agents = _wait_for_agents(out, 4)
-    _stepping(out)
+    proc = start_run(out, kuramoto, "run.mode=realtime", "run.duration=60", "kuramoto.n=4")
+    agents = wait_for_agents(out, 4)
+    wait_stepping(out)
     victim = next(p for p in agents if "kuramoto/3" in p.cmdline())
     victim.send_signal(signal.SIGKILL)
     _, err = proc.communicate(timeout=60)

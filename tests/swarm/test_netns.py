@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import gridswarm, processes_mentioning
+from support import gridswarm, processes_mentioning
 
 from gridswarm.config.scenario import scenario_from_dict
 from gridswarm.coordinator.net import netns

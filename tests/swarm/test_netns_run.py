@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import processes_mentioning
+from support import processes_mentioning
 
 from gridswarm.coordinator.launch import launcher
 from gridswarm.coordinator.net.netns import STATE_DIR, NetUnavailable, namespaces, require, run

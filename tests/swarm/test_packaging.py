@@ -29,10 +29,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from support import ROOT
 
 pytestmark = pytest.mark.timeout(600)
 
-ROOT = Path(__file__).resolve().parents[1]
 COMMANDS = {"run", "demo", "agent", "coordinator", "router", "record"}
 ENGINE_STEPS = 20  # run.duration = 0.2 s at the shipped dt = 0.01 s
 

@@ -16,6 +16,7 @@ import jsonschema
 import msgpack
 import numpy as np
 import pytest
+import support
 import zstandard
 from mcap.reader import make_reader
 from mcap.stream_reader import CRCValidationError
@@ -339,3 +340,19 @@ def test_sigterm_then_finish_gives_a_complete_file(tmp_path: Path, mode: str) ->
         assert is_complete(path) and report["added"] <= len(seqs) <= report["added"] + 1
     else:  # it landed inside the writer: closed without a footer, like a kill
         assert not is_complete(path) and len(seqs) >= report["added"] - 60
+
+
+def test_recovery_keeps_every_message_of_every_whole_chunk(tmp_path: Path) -> None:
+    killed = tmp_path / "killed.mcap"
+    proc, _ = _child(killed, "flag")
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.communicate(timeout=10)
+    readable = _seqs(killed)
+    assert not is_complete(killed) and len(readable) > 100
+    out = tmp_path / "recovered.mcap"
+    proc = support.gridswarm("recover", str(killed), "--out", str(out))
+    assert f'"messages": {len(readable)}' in proc.stdout
+    assert is_complete(out)
+    assert _seqs(out) == readable  # every message of the whole chunks, in order
+    original = [(m.topic, m.log_time_ns, m.publish_time_ns, m.raw) for m in iter_messages(killed)]
+    assert [(m.topic, m.log_time_ns, m.publish_time_ns, m.raw) for m in iter_messages(out)] == original

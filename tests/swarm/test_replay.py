@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SCENARIOS, gridswarm
+from support import SCENARIOS, gridswarm
 
 from gridswarm.coordinator.launch.launcher import launch, resolve
 from gridswarm.coordinator.record.reader import iter_messages, trajectories

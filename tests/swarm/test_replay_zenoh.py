@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import gridswarm
+from support import gridswarm
 
 from gridswarm.agents.kuramoto import STATE
 from gridswarm.bus import free_tcp_endpoint

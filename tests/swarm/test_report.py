@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SCENARIOS, gridswarm, summary
+from support import SCENARIOS, gridswarm, summary
 
 from gridswarm.agents.kuramoto import order_parameter
 from gridswarm.coordinator.launch.engine import simulate

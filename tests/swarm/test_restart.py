@@ -10,8 +10,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import processes_mentioning, summary
-from test_launcher import _start, _stepping, _wait_for_agents
+from support import processes_mentioning, summary
+from support import start_run as _start
+from support import wait_for_agents as _wait_for_agents
+from support import wait_stepping as _stepping
 
 from gridswarm.coordinator.launch.engine import simulate
 from gridswarm.coordinator.launch.launcher import resolve

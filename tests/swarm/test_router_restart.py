@@ -10,8 +10,9 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import processes_mentioning, summary
-from test_launcher import _start, _stepping
+from support import processes_mentioning, summary
+from support import start_run as _start
+from support import wait_stepping as _stepping
 
 pytestmark = pytest.mark.timeout(120)
 

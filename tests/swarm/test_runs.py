@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import gridswarm, summary
+from support import SCENARIOS, gridswarm, summary
 
 from gridswarm.agents.kuramoto import order_parameter
 from gridswarm.coordinator.record.reader import iter_messages, trajectories
@@ -21,7 +21,7 @@ RUN_FIELDS = {"run_id", "mode", "agents", "duration_s"}
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """The shipped Kuramoto scenario (8 agents, 400 steps, K raised at t = 2 s) in all three modes."""
     base = tmp_path_factory.mktemp("runs")
-    scenario = str(Path(__file__).parents[1] / "scenarios" / "kuramoto.toml")
+    scenario = str(SCENARIOS / "kuramoto.toml")
     outs = {}
     for mode in ("engine", "lockstep", "realtime"):
         outs[mode] = base / mode
@@ -94,7 +94,7 @@ def test_shard_hosts_equal_the_engine(runs: dict[str, Path], tmp_path: Path, bat
     """Three processes carrying 3 + 3 + 2 agents, each with its own id and keys — sending a message per agent, or
     one batch per shard — still give the engine's bits."""
     out = tmp_path / "shards"
-    gridswarm("run", str(Path(__file__).parents[1] / "scenarios" / "kuramoto.toml"), "--mode", "lockstep",
+    gridswarm("run", str(SCENARIOS / "kuramoto.toml"), "--mode", "lockstep",
               "--set", "launch.agents_per_process=3", "--set", f"launch.batch={str(batch).lower()}", "--out", str(out))
     s = summary(out)
     assert len({a["pid"] for a in s["agents"]}) == 3

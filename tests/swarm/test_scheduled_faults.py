@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import gridswarm, processes_mentioning, summary
+from support import gridswarm, processes_mentioning, summary
 
 from gridswarm.config.scenario import load_scenario
 from gridswarm.coordinator.launch.engine import simulate

@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 import pytest
-from conftest import gridswarm
+from support import gridswarm
 
 from gridswarm.coordinator.sweep.grid import SweepError, overrides_for, parse_axis
 

@@ -6,13 +6,14 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
+from support import BENCHMARKS
 
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "tcl_scale.py"
+SCRIPT = BENCHMARKS / "tcl_scale.py"
 
 pytestmark = pytest.mark.timeout(120)
+
 
 
 def test_tcl_scale_quick() -> None:

@@ -12,7 +12,7 @@ from pathlib import Path
 import msgpack
 import pytest
 import zenoh
-from conftest import wait_port
+from support import wait_port
 
 from gridswarm.bus import BusError, Login, open_session, zenoh_config
 from gridswarm.coordinator.launch.launcher import launch, resolve, with_new_credentials

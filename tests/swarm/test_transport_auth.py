@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from conftest import wait_port
+from support import wait_port
 
 from gridswarm.bus import BusError, open_session
 from gridswarm.coordinator.launch.launcher import launch, resolve, with_new_credentials

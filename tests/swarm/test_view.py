@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SCENARIOS, summary
+from support import SCENARIOS, summary
 
 from gridswarm.coordinator.launch.launcher import launch, resolve
 from gridswarm.coordinator.record.reader import trajectories

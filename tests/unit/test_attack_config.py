@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from support import SCENARIOS
 
 from gridswarm.config.scenario import load_scenario
 from gridswarm.coordinator.attack.attacker import _Old, false_value, gaussian
@@ -15,7 +15,6 @@ from gridswarm.errors import ConfigError
 from gridswarm.wire import Envelope
 
 pytestmark = pytest.mark.timeout(30)
-SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 BIAS = 'attack=[{kind = "bias", victim = "inverter/1", channel = "cyber", field = "y", bias = 0.05}]'
 
 

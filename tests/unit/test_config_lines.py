@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from support import SCENARIOS
 
 from gridswarm.config.locate import locate, nearest
 from gridswarm.config.scenario import load_scenario
@@ -164,7 +165,7 @@ def _leaves(node: Any, path: str = "") -> list[tuple[str, str]]:
     return out
 
 
-@pytest.mark.parametrize("scenario", sorted((Path(__file__).parents[1] / "scenarios").glob("*.toml")),
+@pytest.mark.parametrize("scenario", sorted((SCENARIOS).glob("*.toml")),
                          ids=lambda p: p.name)
 def test_every_key_of_every_shipped_scenario_is_located_at_its_name(scenario: Path) -> None:
     text = scenario.read_text()

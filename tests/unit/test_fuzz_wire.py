@@ -5,6 +5,7 @@ raises `Rejected` — nothing else."""
 from __future__ import annotations
 
 import math
+import os
 
 import msgpack
 import pytest
@@ -16,8 +17,13 @@ from gridswarm.runtime.neighbours import NeighbourTable
 from gridswarm.wire import Envelope, Rejected, decode, encode
 
 pytestmark = pytest.mark.timeout(300)
+# The quick subset (``pytest -m "not swarm"``) runs a fifth of each fuzz's cases; the full suite runs them all.
+QUICK = os.environ.get("GRIDSWARM_QUICK_TESTS") == "1"
+
+
 def cases(n: int) -> settings:
-    return settings(max_examples=n, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+    return settings(max_examples=n // 5 if QUICK else n, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
 
 scalars = st.one_of(
     st.none(), st.booleans(), st.integers(min_value=-(2**64), max_value=2**64 - 1),

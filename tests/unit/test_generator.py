@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import SCENARIOS
 
 from gridswarm.agents.generator.family import FAMILY, GeneratorParams, natural_frequencies
 from gridswarm.agents.generator.model import (
@@ -23,7 +24,6 @@ from gridswarm.coordinator.launch.engine import neighbour_inputs, simulate
 from gridswarm.coordinator.thesis.ch4.kundur import kundur_run
 
 pytestmark = pytest.mark.timeout(90)
-SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 
 
 def test_acceleration_is_eq_4_18() -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import SCENARIOS
+from support import SCENARIOS
 
 from gridswarm.agents.inverter.family import FAMILY, CapiUtility
 from gridswarm.agents.inverter.model import columns, disturbance

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import SCENARIOS
 
 from gridswarm.agents.tcl import delayc as dc
 from gridswarm.agents.tcl.family import FAMILY as TCL
@@ -18,7 +19,6 @@ from gridswarm.coordinator.thesis.rows import Row
 
 pytestmark = pytest.mark.timeout(60)
 
-SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 
 
 @pytest.mark.parametrize("duty", [0.3, 0.43])

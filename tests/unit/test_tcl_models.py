@@ -4,10 +4,10 @@ de-synchronization, distributed averaging, and one row equal to the batch bit fo
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from support import SCENARIOS
 
 from gridswarm.agents.tcl import models as m
 from gridswarm.agents.tcl.params import PHASE, S, UnitParams
@@ -18,7 +18,6 @@ from gridswarm.family import family
 
 pytestmark = pytest.mark.timeout(90)
 
-SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 TABLE_3_1 = {"rc": 20.0, "t_a": 32.0, "t_min": 19.75, "t_max": 20.25}  # R·C in hours, °C
 HOUR = 3600.0
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SCENARIOS, gridswarm, summary
+from support import SCENARIOS, gridswarm, summary
 
 from gridswarm.config.scenario import load_scenario
 from gridswarm.coordinator.launch.engine import simulate

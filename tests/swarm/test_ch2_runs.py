@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SCENARIOS, gridswarm, summary
+from support import SCENARIOS, gridswarm, summary
 
 from gridswarm.coordinator.record.reader import iter_messages
 from gridswarm.coordinator.thesis.ch2.metrics import Trace, read_trace
