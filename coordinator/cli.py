@@ -171,13 +171,17 @@ def router(
         _fail(exc)
 
 
-# Commands of other parts register themselves: a module listed here defines ``register(app)`` and keeps its
-# heavy imports inside its commands (every agent process starts through this CLI).
-_PLUGINS = (
+# Commands of the other parts register themselves: a module listed here defines ``register(app)`` and keeps
+# its heavy imports inside its commands (every agent process starts through this CLI). Listed by name, so the
+# coordinator does not import the hardware layer; a listed module that is missing is a broken install, said
+# at once rather than a command that silently is not there.
+COMMAND_MODULES = (
     "gridswarm.coordinator.thesis.cli",
     "gridswarm.coordinator.sweep.cli",
     "gridswarm.coordinator.record.cli",
     "gridswarm.coordinator.view.cli",
+    "gridswarm.coordinator.replay.cli",
+    "gridswarm.coordinator.report.cli",
     "gridswarm.coordinator.net.cli",
     "gridswarm.coordinator.compose.cli",
     "gridswarm.coordinator.attack.cli",
@@ -185,16 +189,19 @@ _PLUGINS = (
 )
 
 
-def _register_plugins() -> None:
+def _register_commands() -> None:
     import importlib
-    import importlib.util
 
-    for name in _PLUGINS:
-        if importlib.util.find_spec(name) is not None:
-            importlib.import_module(name).register(app)
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            raise SystemExit(f"gridswarm is installed without its command module {name} ({exc}); reinstall it") \
+                from None
+        module.register(app)
 
 
-_register_plugins()
+_register_commands()
 
 
 def main() -> None:

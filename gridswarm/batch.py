@@ -1,9 +1,9 @@
-"""Shard hosts: which agents share a process, and the batched form of their messages.
+"""The batched form of a shard host's messages (which agents share a process: `gridswarm.plan`).
 
-A shard host carries ``launch.agents_per_process`` consecutive agents. With ``launch.batch`` it publishes one
-message per channel and step for the whole shard instead of one per agent: the batch goes out on the key of the
-shard's first agent, its body holds every field as an array plus ``ids``. Receivers check that the ids are
-exactly the sender's shard, so a process can still speak only for its own agents.
+With ``launch.batch`` a shard host publishes one message per channel and step for the whole shard instead of one
+per agent: the batch goes out on the key of the shard's first agent, its body holds every field as an array plus
+``ids``. Receivers check that the ids are exactly the sender's shard, so a process can still speak only for its
+own agents.
 """
 
 from __future__ import annotations
@@ -15,15 +15,6 @@ from gridswarm.wire import Drop, Field, MessageType, Rejected, register
 
 BATCH_SUFFIX = ".batch"
 _ARRAY_KIND = {"float": "floats", "int": "ints", "str": "strs", "floats": "floats", "ints": "ints", "strs": "strs"}
-
-
-def shards(ids: Sequence[str], size: int) -> list[list[str]]:
-    return [list(ids[i : i + size]) for i in range(0, len(ids), size)]
-
-
-def shard_index(ids: Sequence[str], size: int) -> dict[str, list[str]]:
-    """First agent of each shard → the shard's agents (what a batch from that key may carry)."""
-    return {s[0]: s for s in shards(ids, size)}
 
 
 def batch_type(single: MessageType) -> MessageType:

@@ -136,16 +136,6 @@ def family(name: str) -> Family:
     return _LOADED[name]
 
 
-def impairment(scenario: Scenario, fam: Family, population: Population):
-    """The scenario's emulated impairments over this population, or None."""
-    if scenario.net.mode != "emulated" or not scenario.net.links:
-        return None
-    from gridswarm.impair import Impairment
-
-    physical = getattr(fam, "physical", ())
-    return Impairment(scenario.net, scenario.run.seed, population.ids, list(fam.channels), physical, scenario.run.dt)
-
-
 def bodies(fields: Mapping[str, Array]) -> list[dict[str, Any]]:
     """One message body per row from a channel's field columns."""
     names = list(fields)

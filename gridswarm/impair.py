@@ -17,10 +17,15 @@ import fnmatch
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from gridswarm.config.scenario import LinkRule, NetConfig
+
+if TYPE_CHECKING:
+    from gridswarm.config.scenario import Scenario
+    from gridswarm.family import Family, Population
 
 _M64 = np.uint64(0xFFFFFFFFFFFFFFFF)
 _DRAWS = {"loss": 1, "burst_move": 2, "burst_loss": 3, "jitter": 4, "jitter2": 5, "dup": 6, "noise": 7, "noise2": 8}
@@ -113,7 +118,7 @@ class Impairment:
                 self._burst_bad[channel][d, s] = bad
                 gone |= u("burst_loss") < np.where(bad, rule.burst.loss_bad, rule.burst.loss_good)
             lost[sel] = gone
-            delay[sel] = rule.delay_s + _jitter(rule, u)
+            delay[sel] = rule.delay_s + jitter(rule, u)
             if rule.duplicate > 0:
                 dup[sel] = u("dup") < rule.duplicate
             c = rule.corrupt
@@ -131,7 +136,8 @@ class Impairment:
         return np.rint(delay_s / self.dt).astype(np.int64)
 
 
-def _jitter(rule: LinkRule, u) -> np.ndarray | float:
+def jitter(rule: LinkRule, u) -> np.ndarray | float:
+    """A link rule's jitter, s, from uniform draws ``u(name)``: the one definition emulated and real links share."""
     if rule.jitter == "none" or rule.jitter_s == 0:
         return 0.0
     if rule.jitter == "uniform":
@@ -199,3 +205,11 @@ class EngineExchange:
             newest = np.take_along_axis(self._values[f], best_slot[None], axis=0)[0]
             self.chosen[f][take] = newest[take]
         return {f: v.copy() for f, v in self.chosen.items()}, self.chosen_seq >= 0
+
+
+def impairment(scenario: Scenario, fam: Family, population: Population) -> Impairment | None:
+    """The scenario's emulated impairments over this population, or None."""
+    if scenario.net.mode != "emulated" or not scenario.net.links:
+        return None
+    physical = getattr(fam, "physical", ())
+    return Impairment(scenario.net, scenario.run.seed, population.ids, list(fam.channels), physical, scenario.run.dt)

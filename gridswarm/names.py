@@ -9,6 +9,7 @@ from __future__ import annotations
 import re
 
 ROOT = "gs"
+VIEWER = "viewer"  # a read-only transport identity for observers (viewers, the launcher's own ear)
 COORDINATOR = "coord/0"
 RECORDER = "recorder/0"
 _RUN = re.compile(r"^[A-Za-z0-9_\-]+$")

@@ -75,7 +75,7 @@ def digest(payload: bytes) -> str:
     return hashlib.blake2b(payload, digest_size=16).hexdigest()
 
 
-class _Old:
+class ReplayMemory:
     """A replay's memory: the genuine messages of the last ``lag`` s (and a little more), oldest first."""
 
     def __init__(self, lag: float, dt: float) -> None:
@@ -103,7 +103,7 @@ class Attacker:
         self.dt = scenario.run.dt
         self.attacks = {i: scenario.attack[i] for i in indices}
         self.seeds = {i: a.seed if a.seed is not None else scenario.run.seed for i, a in self.attacks.items()}
-        self.memory = {i: _Old(a.lag, scenario.run.dt) for i, a in self.attacks.items() if a.kind == "replay"}
+        self.memory = {i: ReplayMemory(a.lag, scenario.run.dt) for i, a in self.attacks.items() if a.kind == "replay"}
         self.injected: Counter[int] = Counter()
         self.heard: Counter[int] = Counter()
         self.span: dict[int, list[float]] = {}  # attack → [first, last] t_sim injected

@@ -1,4 +1,4 @@
-"""`gridswarm attack run | audit | ch2`: the attacker process, an attacked run's audit, and the ch. 2 experiment.
+"""`gridswarm attack run | audit`: the attacker process and an attacked run's audit (``attack ch2``: thesis.cli).
 
 ``gridswarm run`` starts ``attack run`` itself when the scenario lists ``[[attack]]`` tables; by hand it can join
 any run on the same bus (``--scenario OUT/scenario.toml`` of that run).
@@ -20,9 +20,13 @@ def _fail(exc: BaseException) -> None:
     raise typer.Exit(1)
 
 
-def register(app: typer.Typer) -> None:
-    attack = typer.Typer(help="Malicious data (thesis §2.4.3): an attacker process injecting false values.",
+# module-level: the ch. 2 experiment adds ``attack ch2`` to it (gridswarm.coordinator.thesis.cli)
+attack_app = typer.Typer(help="Malicious data (thesis §2.4.3): an attacker process injecting false values.",
                          no_args_is_help=True)
+
+
+def register(app: typer.Typer) -> None:
+    attack = attack_app
     app.add_typer(attack, name="attack")
 
     @attack.command("run")
@@ -52,20 +56,3 @@ def register(app: typer.Typer) -> None:
         from gridswarm.coordinator.attack import audit as attack_audit
 
         typer.echo(json.dumps(attack_audit.audit(out / "run.mcap", attack_audit.read_log(out))))
-
-    @attack.command()
-    def ch2(
-        out: Annotated[Path, typer.Option("--out", "-o", help="folder for every run and attack_ch2.json/.md")] = Path(
-            "gridswarm-attack-ch2"),
-        mode: Annotated[str, typer.Option(help="mode of the unsigned attacked runs: lockstep | realtime")] = "lockstep",
-        set_: SetOpt = None,
-    ) -> None:
-        """DAPI vs RADAPI under a bias attack on inverter 1's y, unsigned and signed (scenarios/attack_ch2.toml)."""
-        from gridswarm.coordinator.attack.experiment import CONTROLLERS, run_experiment
-        from gridswarm.errors import GridswarmError
-
-        try:
-            table = run_experiment(out, set_ or [], CONTROLLERS, mode)
-        except GridswarmError as exc:
-            _fail(exc)
-        typer.echo(table)

@@ -51,12 +51,12 @@ def check_attacks(scenario: Scenario) -> None:
 
 def start_attackers(swarm: Swarm) -> None:
     """Start the attacker process (every attack of the scenario) and wait until its subscriptions are declared."""
-    from gridswarm.coordinator.launch.launcher import _wait_file
+    from gridswarm.coordinator.launch.children import wait_file
 
     ready = swarm.out / READY
     ready.unlink(missing_ok=True)  # left by an earlier run into the same folder
     child = swarm.spawn(ATTACKER, "attack", "run", "--scenario", str(swarm.scenario_file), "--out", str(swarm.out))
-    _wait_file(child, ready, swarm.scenario.timing.join_timeout_s)
+    wait_file(child, ready, swarm.scenario.timing.join_timeout_s)
 
 
 def merge_attacks(out: Path, summary: dict[str, Any]) -> dict[str, Any]:

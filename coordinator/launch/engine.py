@@ -20,8 +20,8 @@ import numpy as np
 from gridswarm.config.scenario import Scenario
 from gridswarm.coordinator.record.mcap_writer import McapRecorder
 from gridswarm.coordinator.record.metadata import run_metadata, scenario_attachment
-from gridswarm.family import Family, Population, Published, bodies, family, impairment
-from gridswarm.impair import EngineExchange
+from gridswarm.family import Family, Population, Published, bodies, family
+from gridswarm.impair import EngineExchange, impairment
 from gridswarm.names import key
 from gridswarm.timeline import step_refs
 from gridswarm.wire import encode

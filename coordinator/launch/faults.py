@@ -32,7 +32,8 @@ from gridswarm.family import family
 if TYPE_CHECKING:
     import zenoh
 
-    from gridswarm.coordinator.launch.launcher import Child, Swarm
+    from gridswarm.coordinator.launch.children import Child
+    from gridswarm.coordinator.launch.launcher import Swarm
 
 ROUTER_DOWN_S = 1.0  # a router_restart without for_s
 _NOT_RESPAWNED = ("coordinator", "recorder")  # their loss ends the run whatever the policy
@@ -84,8 +85,8 @@ class SimTime:
         import zenoh
 
         from gridswarm.bus import zenoh_config
-        from gridswarm.names import coord_key
-        from gridswarm.security.auth import VIEWER, credentials_of, transport_login
+        from gridswarm.names import VIEWER, coord_key
+        from gridswarm.security.auth import credentials_of, transport_login
 
         self.credentials = credentials_of(scenario)
         self._t_tick: float | None = None
@@ -174,7 +175,7 @@ class Faults:
             self._fire(self.plan[len(self.fired)], t)
 
     def _fire(self, p: Planned, t: float) -> None:
-        from gridswarm.coordinator.launch.launcher import _signal
+        from gridswarm.coordinator.launch.children import signal_group
 
         rec: dict[str, Any] = {"action": p.action, "target": p.target, "t": round(p.t, 6), "at_t": round(t, 4),
                                "at_ns": time.time_ns()}
@@ -182,7 +183,7 @@ class Faults:
         print(f"scheduled fault at t = {t:.3f} s: {p.action} {p.target or 'router'}", file=sys.stderr)
         if p.action == "router_restart":
             router = self._live("router")
-            _signal(router.proc, signal.SIGKILL)
+            signal_group(router.proc, signal.SIGKILL)
             router.proc.wait()
             self._later.append((time.monotonic() + (p.for_s or ROUTER_DOWN_S), lambda: self._router_back(router, rec)))
             return
@@ -191,28 +192,28 @@ class Faults:
             rec["skipped"] = "no live process carries it"
             return
         if p.action == "kill":
-            _signal(child.proc, signal.SIGKILL)
+            signal_group(child.proc, signal.SIGKILL)
             return
-        _signal(child.proc, signal.SIGSTOP)
+        signal_group(child.proc, signal.SIGSTOP)
         self._frozen.append(child)
         if p.for_s is not None:
             self._later.append((time.monotonic() + p.for_s, lambda: self._thaw(child, rec)))
 
     def _thaw(self, child: Child, rec: dict[str, Any]) -> None:
-        from gridswarm.coordinator.launch.launcher import _signal
+        from gridswarm.coordinator.launch.children import signal_group
 
         if child in self._frozen:
             self._frozen.remove(child)
             rec["thawed_ns"] = time.time_ns()  # stamped first, like every fault: nothing follows before it
-            _signal(child.proc, signal.SIGCONT)
+            signal_group(child.proc, signal.SIGCONT)
 
     def _router_back(self, old: Child, rec: dict[str, Any]) -> None:
-        from gridswarm.coordinator.launch.launcher import _wait_listening
+        from gridswarm.coordinator.launch.children import wait_listening
 
         sc = self.swarm.scenario
         router = self.swarm.spawn("router", *old.args, again=True)
         probe = self.swarm.net.probe if self.swarm.net is not None else None
-        _wait_listening(router, sc.bus.rendezvous, sc.timing.join_timeout_s, probe)
+        wait_listening(router, sc.bus.rendezvous, sc.timing.join_timeout_s, probe)
         rec["back_ns"] = time.time_ns()
         rec["down_s"] = round((rec["back_ns"] - rec["at_ns"]) / 1e9, 4)
 

@@ -10,47 +10,36 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import secrets
 import signal
-import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import IO, TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any
 
 import tomli_w
 
 from gridswarm.bus import free_tcp_endpoint
 from gridswarm.config.environ import EnvConfig, child_environ
 from gridswarm.config.scenario import BusConfig, Mode, Scenario, apply_override, load_scenario, scenario_to_dict
+from gridswarm.coordinator.launch.children import (
+    Child,
+    gridswarm_command,
+    signal_group,
+    wait_all,
+    wait_file,
+    wait_listening,
+)
 from gridswarm.coordinator.launch.faults import Faults
 from gridswarm.errors import GridswarmError, ProcessFailedError, RunAborted
-from gridswarm.family import family
+from gridswarm.plan import ProcessPlan
 
 if TYPE_CHECKING:
     from gridswarm.coordinator.net.plan import RealNetwork
 
 GRACE_S = 5.0
-_TAIL_LINES = 25
-
-
-@dataclass
-class Child:
-    name: str
-    proc: subprocess.Popen[bytes]
-    log_path: Path
-    log: IO[bytes]
-    args: tuple[str, ...] = ()  # its gridswarm command line: a respawn runs it again
-
-    def tail(self) -> str:
-        self.log.flush()
-        lines = self.log_path.read_text(errors="replace").splitlines()
-        return "\n".join(lines[-_TAIL_LINES:])
 
 
 def new_run_id(name: str) -> str:
@@ -84,10 +73,6 @@ def _without_none(node: Any) -> Any:
     return node
 
 
-def _command(*args: str) -> list[str]:
-    return [sys.executable, "-m", "gridswarm", *args]
-
-
 class Swarm:
     """The children of one distributed run."""
 
@@ -110,7 +95,7 @@ class Swarm:
         # GRIDSWARM_* are already in the resolved scenario file; applied again they would undo its unique run id.
         env = {**child_environ(), "PYTHONUNBUFFERED": "1"}
         # A new session: the launcher alone decides when and how its children are signalled.
-        command = _command(*args) if self.net is None else self.net.wrap(_command(*args))
+        command = gridswarm_command(*args) if self.net is None else self.net.wrap(gridswarm_command(*args))
         proc = subprocess.Popen(
             command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
             start_new_session=True,
@@ -124,29 +109,27 @@ class Swarm:
         if sc.bus.mode == "client" and EnvConfig.from_environ().router is None:  # else GRIDSWARM_ROUTER runs one
             router = self.spawn("router", "router", "--scenario", scen)
             probe = self.net.probe if self.net is not None else None  # the router listens inside the hub namespace
-            _wait_listening(router, sc.bus.rendezvous, sc.timing.join_timeout_s, probe)  # clients fail without it
+            wait_listening(router, sc.bus.rendezvous, sc.timing.join_timeout_s, probe)  # clients fail without it
         if self.view is not None:  # first, so it hears step 0; no participant: the run never waits for it
             ready = self.out / "viewer.ready"
             ready.unlink(missing_ok=True)  # left by an earlier run into the same folder
             viewer = self.spawn("viewer", "view", "--scenario", scen, "--ready-file", str(ready), *self.view)
-            _wait_file(viewer, ready, sc.timing.join_timeout_s)
+            wait_file(viewer, ready, sc.timing.join_timeout_s)
         self.faults.start()  # its observer hears the coordinator from the announcement on
         self.spawn("coordinator", "coordinator", "--scenario", scen, "--out", str(self.out))
         if sc.record.enabled:
             self.spawn("recorder", "record", "--scenario", scen, "--out", str(self.out))
         if sc.attack:  # before the agents, so the attacker hears the run from its start
-            from gridswarm.coordinator.attack.launch import start_attackers
+            from gridswarm.coordinator.launch.attacks import start_attackers
 
             start_attackers(self)
-        bridged = {a for b in sc.launch.bridges for a in b.ids}
-        for n, b in enumerate(sc.launch.bridges, start=1):
-            self.spawn(f"bridge-{n}", *b.command, "--scenario", scen, *(arg for a in b.ids for arg in ("--id", a)))
-        ids = [a for a in family(sc.run.family).population(sc).ids if a not in bridged]
-        size = sc.launch.agents_per_process
-        for start in range(0, len(ids), size):
-            shard = ids[start : start + size]
-            name = shard[0] if len(shard) == 1 else f"{shard[0]}+{len(shard) - 1}"
-            self.spawn(name, "agent", "--scenario", scen, *(arg for a in shard for arg in ("--id", a)))
+        for process in ProcessPlan.of(sc).processes:
+            ids = [arg for a in process.ids for arg in ("--id", a)]
+            if process.bridge is not None:
+                command = sc.launch.bridges[process.bridge].command
+                self.spawn(f"bridge-{process.bridge + 1}", *command, "--scenario", scen, *ids)
+            else:
+                self.spawn(process.name, "agent", "--scenario", scen, *ids)
 
     def supervise(self, timeout_s: float) -> None:
         """Until the coordinator, the recorder and every agent exit 0; the first bad exit fails the run. With
@@ -203,57 +186,14 @@ class Swarm:
         for group in order:
             alive = [c for c in group if c.proc.poll() is None]
             for c in alive:
-                _signal(c.proc, signal.SIGINT)
-            _wait_all(alive, GRACE_S)
+                signal_group(c.proc, signal.SIGINT)
+            wait_all(alive, GRACE_S)
             for c in alive:
                 if c.proc.poll() is None:
-                    _signal(c.proc, signal.SIGKILL)
-            _wait_all(alive, GRACE_S)
+                    signal_group(c.proc, signal.SIGKILL)
+            wait_all(alive, GRACE_S)
         for c in self.children:
             c.log.close()
-
-
-def _wait_file(child: Child, path: Path, timeout_s: float) -> None:
-    """Until ``child`` has written ``path`` (it is ready)."""
-    deadline = time.monotonic() + timeout_s
-    while not path.exists():
-        if child.proc.poll() is not None:
-            raise ProcessFailedError(child.name, child.proc.returncode, child.tail())
-        if time.monotonic() > deadline:
-            raise RunAborted(f"{child.name} was not ready within {timeout_s:g} s")
-        time.sleep(0.05)
-
-
-def _wait_listening(
-    child: Child, endpoint: str, timeout_s: float, probe: Callable[[str], None] | None = None
-) -> None:
-    """Until ``tcp/host:port`` accepts connections (the router is up); ``probe`` connects elsewhere (a netns)."""
-    host, _, port = endpoint.removeprefix("tcp/").rpartition(":")
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if child.proc.poll() is not None:
-            raise ProcessFailedError(child.name, child.proc.returncode, child.tail())
-        try:
-            if probe is not None:
-                probe(endpoint)
-            else:
-                socket.create_connection((host.strip("[]"), int(port)), timeout=0.5).close()
-            return
-        except OSError:
-            time.sleep(0.05)
-    raise RunAborted(f"{child.name} did not listen on {endpoint} within {timeout_s:g} s")
-
-
-def _signal(proc: subprocess.Popen[bytes], sig: signal.Signals) -> None:
-    with contextlib.suppress(ProcessLookupError):
-        os.killpg(proc.pid, sig)
-
-
-def _wait_all(children: list[Child], timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    for c in children:
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
 
 
 def with_new_credentials(scenario: Scenario, path: Path) -> Scenario:
@@ -292,7 +232,7 @@ def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0, view: list[s
     """
     out.mkdir(parents=True, exist_ok=True)
     if scenario.attack:
-        from gridswarm.coordinator.attack.launch import check_attacks
+        from gridswarm.coordinator.launch.attacks import check_attacks
 
         check_attacks(scenario)
     secured = scenario.security.hmac or scenario.security.transport != "none"
@@ -306,7 +246,7 @@ def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0, view: list[s
         (out / "scenario.toml").write_text(scenario.text)
         summary = run_engine(scenario, out)
         if view is not None:
-            subprocess.run(_command("replay", str(out / "run.mcap"), *view), check=False)
+            subprocess.run(gridswarm_command("replay", str(out / "run.mcap"), *view), check=False)
         return summary
     net: contextlib.AbstractContextManager[RealNetwork | None] = contextlib.nullcontext()
     if scenario.net.mode == "real":
@@ -323,7 +263,7 @@ def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0, view: list[s
             swarm.stop()
     summary = merge_recorder_report(out)
     if scenario.attack:  # the attacker's counts, the receivers' detections, the recording's audit
-        from gridswarm.coordinator.attack.launch import merge_attacks
+        from gridswarm.coordinator.launch.attacks import merge_attacks
 
         summary = merge_attacks(out, summary)
     summary["processes"] = {c.name: c.proc.pid for c in swarm.children}

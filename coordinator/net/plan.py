@@ -51,7 +51,6 @@ from typing import Any
 
 import numpy as np
 
-from gridswarm.batch import shards
 from gridswarm.config.scenario import LinkRule, NetConfig, Scenario
 from gridswarm.coordinator.net import netns
 from gridswarm.coordinator.net.netns import PREFIX
@@ -59,6 +58,7 @@ from gridswarm.coordinator.net.relay import Hold, Jitter, RelayLink
 from gridswarm.errors import GridswarmError
 from gridswarm.family import family
 from gridswarm.impair import Impairment
+from gridswarm.plan import ProcessPlan
 
 SUBNET = ipaddress.ip_network("10.77.0.0/16")  # inside the run's namespaces only; one /30 per uplink
 RELAY_PORT = 7000
@@ -208,7 +208,7 @@ def plan(scenario: Scenario) -> NetPlan:
     ids = list(pop.ids)
     rules = scenario.net.links
     side, problems = _sides(rules, ids)
-    groups = shards(ids, scenario.launch.agents_per_process)
+    groups = [list(p.ids) for p in ProcessPlan.of(scenario, ids).processes]
     if len(groups) > SUBNET.num_addresses // 4:
         problems.append(f"{len(groups)} agent processes exceed the {SUBNET} plan: raise launch.agents_per_process")
     up_of = _first_rule(rules, side, "up", ids)

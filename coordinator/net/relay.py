@@ -32,7 +32,7 @@ from typing import Any, Literal
 import numpy as np
 
 from gridswarm.config.scenario import LinkRule
-from gridswarm.impair import _jitter  # one definition of the jitter distributions for emulated and real links
+from gridswarm.impair import jitter  # one definition of the jitter distributions for emulated and real links
 from gridswarm.runtime.links import LinkStats
 
 CHUNK = 65536
@@ -50,7 +50,7 @@ class Hold:
 
     def sampler(self, rng: np.random.Generator):
         rule = LinkRule(delay_s=self.delay_s, jitter=self.jitter, jitter_s=self.jitter_s)
-        return lambda: self.delay_s + float(_jitter(rule, lambda _draw: rng.random()))
+        return lambda: self.delay_s + float(jitter(rule, lambda _draw: rng.random()))
 
 
 @dataclass(frozen=True)

@@ -105,7 +105,7 @@ def iter_messages(path: str | Path, *, topics: str | None = None) -> Iterator[Re
     """
     if not is_complete(path):
         channels: dict[int, Channel] = {}
-        for record in _scan(path):
+        for record in scan_records(path):
             if isinstance(record, Channel):
                 channels[record.id] = record
             elif isinstance(record, Message):
@@ -168,7 +168,7 @@ def metadata(path: str | Path) -> dict[str, dict[str, str]]:
     if is_complete(path):
         with open(path, "rb") as f:
             return {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
-    return {r.name: dict(r.metadata) for r in _scan(path) if isinstance(r, Metadata)}
+    return {r.name: dict(r.metadata) for r in scan_records(path) if isinstance(r, Metadata)}
 
 
 def attachments(path: str | Path) -> dict[str, bytes]:
@@ -176,7 +176,7 @@ def attachments(path: str | Path) -> dict[str, bytes]:
     if is_complete(path):
         with open(path, "rb") as f:
             return {a.name: a.data for a in make_reader(f).iter_attachments()}
-    return {r.name: r.data for r in _scan(path) if isinstance(r, Attachment)}
+    return {r.name: r.data for r in scan_records(path) if isinstance(r, Attachment)}
 
 
 def _recorded(path: str | Path, channel: Channel, message: Message) -> RecordedMessage:
@@ -215,7 +215,7 @@ def _whole_records_end(f: io.BufferedReader, size: int) -> int:
     return pos
 
 
-def _scan(path: str | Path) -> Iterator[McapRecord]:
+def scan_records(path: str | Path) -> Iterator[McapRecord]:
     """Every record of the whole-record prefix of a (possibly truncated) file, chunks broken up."""
     size = os.path.getsize(path)
     with open(path, "rb") as f:

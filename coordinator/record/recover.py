@@ -11,7 +11,7 @@ from pathlib import Path
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
-from gridswarm.coordinator.record.reader import _scan, is_complete
+from gridswarm.coordinator.record.reader import is_complete, scan_records
 
 
 def recover(damaged: Path, out: Path) -> dict[str, int]:
@@ -25,7 +25,7 @@ def recover(damaged: Path, out: Path) -> dict[str, int]:
     with out.open("wb") as stream:
         writer = Writer(stream, compression=CompressionType.ZSTD)
         writer.start(profile="", library="gridswarm recover")
-        for record in _scan(damaged):
+        for record in scan_records(damaged):
             if isinstance(record, Schema):
                 schema_ids[record.id] = writer.register_schema(record.name, record.encoding, record.data)
                 counts["schemas"] += 1

@@ -20,13 +20,15 @@ import numpy as np
 import zenoh
 
 from gridswarm import messages, sched
-from gridswarm.batch import BATCH_SUFFIX, batch_type, shard_index, unbatch
+from gridswarm.batch import BATCH_SUFFIX, batch_type, unbatch
 from gridswarm.config.scenario import Scenario
 from gridswarm.coordinator.utility.restarts import Restarts
 from gridswarm.errors import MissingAgentsError, RunAborted, StepTimeoutError
-from gridswarm.family import family, impairment
+from gridswarm.family import family
+from gridswarm.impair import impairment
 from gridswarm.names import COORDINATOR, RECORDER, coord_key, family_keys, split_key
 from gridswarm.participants import Membership, Presence, expected_participants
+from gridswarm.plan import ProcessPlan
 from gridswarm.security.auth import authentic, credentials_of, mac_of, transport_login
 from gridswarm.state_board import board_entry, exchange_of
 from gridswarm.timeline import refs_at, step_refs
@@ -51,7 +53,7 @@ class Coordinator:
                       for ch, mt in self.family.channels.items()}
         self._channel_of_type = {mt.name: ch for ch, mt in self.family.channels.items()}
         self._channel_of_type |= {batch_type(mt).name: ch for ch, mt in self.family.channels.items()}
-        self._shards = shard_index(self.agents, scenario.launch.agents_per_process) if scenario.launch.batch else {}
+        self._shards = ProcessPlan.of(scenario, self.agents).batches()  # whose batches carry which agents
         self._column = {a: j for j, a in enumerate(self.agents)}
         self.drops = DropCounter()
         self.published: Counter[str] = Counter()

@@ -27,7 +27,7 @@ import zenoh
 
 from gridswarm import messages
 from gridswarm.names import COORDINATOR, coord_key, family_keys
-from gridswarm.security.auth import login_groups
+from gridswarm.plan import ProcessPlan
 from gridswarm.timeline import refs_at
 from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, Rejected, encode
 
@@ -50,7 +50,8 @@ class Restarts:
         if not self.active:
             return
         column = coord._column
-        self.groups = {g: ids for g, ids in login_groups(coord.scenario).items() if ids[0] in column}
+        groups = ProcessPlan.of(coord.scenario, coord.agents).login_groups()
+        self.groups = {g: ids for g, ids in groups.items() if ids[0] in column}
         self.group_of = {a: g for g, ids in self.groups.items() for a in ids}
         self.rows = {g: np.array([column[a] for a in ids]) for g, ids in self.groups.items()}
         pop = coord.pop

@@ -1,4 +1,7 @@
-"""CLI plugin: ``gridswarm view``, ``replay``, ``report`` and ``info``. Heavy imports stay inside the commands."""
+"""``gridswarm view``: watch a run live in Rerun. Heavy imports stay inside the command.
+
+The Rerun target options (--save, --web, --connect, --spawn, ports) are shared with ``gridswarm replay``.
+"""
 
 from __future__ import annotations
 
@@ -10,24 +13,20 @@ import typer
 
 from gridswarm.errors import GridswarmError
 
-McapArg = Annotated[Path, typer.Argument(help="a recording (run.mcap)", exists=True, dir_okay=False)]
 SaveOpt = Annotated[Path | None, typer.Option("--save", help="write a .rrd file (headless)")]
 WebOpt = Annotated[bool, typer.Option("--web", help="serve the web viewer and print its URL")]
 ConnectOpt = Annotated[str | None, typer.Option("--connect", help="a running viewer, e.g. rerun+http://127.0.0.1:9876/proxy")]
 SpawnOpt = Annotated[bool, typer.Option("--spawn", help="start the native viewer (the default if nothing else)")]
 GrpcPortOpt = Annotated[int, typer.Option(help="Rerun gRPC port (--web, --spawn)")]
 WebPortOpt = Annotated[int, typer.Option(help="HTTP port of the web viewer (--web)")]
-KeysOpt = Annotated[str | None, typer.Option("--keys", help="only keys this Zenoh key expression includes")]
-StartOpt = Annotated[float | None, typer.Option("--start", help="offset from the first message, s")]
-EndOpt = Annotated[float | None, typer.Option("--end", help="offset from the first message, s (exclusive)")]
 
 
-def _fail(exc: BaseException) -> None:
+def fail(exc: BaseException) -> None:
     typer.echo(f"error: {exc}", err=True)
     raise typer.Exit(1)
 
 
-def _target(save: Path | None, web: bool, connect: str | None, spawn: bool, grpc_port: int, web_port: int):
+def rerun_target(save: Path | None, web: bool, connect: str | None, spawn: bool, grpc_port: int, web_port: int):
     from gridswarm.coordinator.view.rerun_sink import Target
 
     return Target(save=save, web=web, connect=connect, spawn=spawn, grpc_port=grpc_port, web_port=web_port)
@@ -67,92 +66,18 @@ def view(
             bus = bus.model_copy(update={"rendezvous": endpoint, "connect": [endpoint]})
         ids = sorted(load_family(fam).population(sc).ids, key=agent_order) if sc else []
         bp = blueprint(ViewContext(fam, ids, family_fields(fam)))
-        with Sink(_target(save, web, connect, spawn, grpc_port, web_port), run_id, bp) as sink:
+        with Sink(rerun_target(save, web, connect, spawn, grpc_port, web_port), run_id, bp) as sink:
             if sink.web_url:
                 typer.echo(f"web viewer: {sink.web_url}", err=True)
             out = run_viewer(bus, run_id, sink, until_end=not (web if stay is None else stay), duration_s=duration,
                              flush_s=flush_s, ready_file=ready_file)
     except GridswarmError as exc:
-        _fail(exc)
+        fail(exc)
     text = json.dumps(out)
     if report:
         report.write_text(text)
     typer.echo(text)
 
 
-def replay(
-    mcap: McapArg,
-    save: SaveOpt = None, web: WebOpt = False, connect: ConnectOpt = None, spawn: SpawnOpt = False,
-    grpc_port: GrpcPortOpt = 9876, web_port: WebPortOpt = 9090,
-    zenoh_: Annotated[bool, typer.Option("--zenoh", help="publish back onto Zenoh instead of Rerun")] = False,
-    rate: Annotated[float, typer.Option(help="--zenoh: playback speed factor")] = 1.0,
-    loop: Annotated[bool, typer.Option(help="--zenoh: start over at the end, until interrupted")] = False,
-    start: StartOpt = None, end: EndOpt = None, keys: KeysOpt = None,
-    listen: Annotated[str, typer.Option(help="--zenoh: endpoint to listen on")] = "tcp/127.0.0.1:7447",
-    zenoh_connect: Annotated[str | None, typer.Option(help="--zenoh: connect here instead of listening")] = None,
-    wait: Annotated[float, typer.Option(help="--zenoh: wait this long for subscribers, s")] = 5.0,
-) -> None:
-    """Replay a recording into Rerun (batched, the live viewer's conversion) or back onto Zenoh in time."""
-    from gridswarm.config.scenario import BusConfig
-    from gridswarm.coordinator.replay.play import describe, replay_to_rerun, replay_to_zenoh, window
-
-    try:
-        win = window(mcap, start, end, keys)
-        if zenoh_:
-            bus = BusConfig(rendezvous=zenoh_connect or listen)
-            run = describe(mcap)
-            typer.echo(f"watch with: gridswarm view --run {run.run_id} --family {run.family} "
-                       f"--endpoint {zenoh_connect or listen}", err=True)
-            out = replay_to_zenoh(mcap, bus, "member" if zenoh_connect else "rendezvous", win, rate, loop, wait)
-        else:
-            out = replay_to_rerun(mcap, _target(save, web, connect, spawn, grpc_port, web_port), win,
-                                  then=_serve_until_interrupted if web else None)
-    except GridswarmError as exc:
-        _fail(exc)
-    except KeyboardInterrupt:
-        raise typer.Exit(130) from None
-    typer.echo(json.dumps(out))
-
-
-def _serve_until_interrupted(done: dict) -> None:
-    import time
-
-    typer.echo(f"web viewer: {done['web_url']} (Ctrl-C to stop)", err=True)
-    while True:
-        time.sleep(1.0)
-
-
-def report(
-    mcap: McapArg,
-    out: Annotated[Path, typer.Option("--out", "-o", help="folder for report.md, report.json and the plots")],
-    json_: Annotated[bool, typer.Option("--json", help="print the metrics as JSON")] = False,
-) -> None:
-    """Metrics, tables and plots computed from the recording alone."""
-    from gridswarm.coordinator.report.write import write_report
-
-    try:
-        metrics = write_report(mcap, out)
-    except GridswarmError as exc:
-        _fail(exc)
-    typer.echo(json.dumps(metrics, indent=2) if json_ else f"{out / 'report.md'}")
-
-
-def info(
-    mcap: McapArg,
-    json_: Annotated[bool, typer.Option("--json", help="print as JSON")] = False,
-) -> None:
-    """Agents, channels, counts, duration and scenario of a recording."""
-    from gridswarm.coordinator.report.info import format_info, recording_info
-
-    try:
-        data = recording_info(mcap)
-    except GridswarmError as exc:
-        _fail(exc)
-    typer.echo(json.dumps(data, indent=2) if json_ else format_info(data))
-
-
 def register(app: typer.Typer) -> None:
     app.command()(view)
-    app.command()(replay)
-    app.command()(report)
-    app.command()(info)

@@ -9,7 +9,7 @@ outsider with its own Zenoh session and no keys (see `gridswarm.coordinator.atta
 - ``spoof`` — a falsified copy that claims ``claim`` as its source and/or travels on ``key_of``'s key.
 
 Only the shape is checked here; what needs the device family (the victim exists, the field is a float of the
-channel's message type) is checked by `gridswarm.coordinator.attack.launch.check_attacks` before a run.
+channel's message type) is checked by `gridswarm.coordinator.launch.attacks.check_attacks` before a run.
 """
 
 from __future__ import annotations

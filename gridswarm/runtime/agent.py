@@ -28,12 +28,14 @@ import numpy as np
 import zenoh
 
 from gridswarm import messages, sched
-from gridswarm.batch import batch_body, batch_type, shard_index
+from gridswarm.batch import batch_body, batch_type
 from gridswarm.config.scenario import Scenario
 from gridswarm.errors import GridswarmError, RunAborted, StepTimeoutError
-from gridswarm.family import bodies, family, impairment
+from gridswarm.family import bodies, family
+from gridswarm.impair import impairment
 from gridswarm.names import COORDINATOR, coord_key, family_keys, key
 from gridswarm.participants import Membership, expected_participants
+from gridswarm.plan import ProcessPlan
 from gridswarm.runtime.clock import ABORT, LockstepClock, RealtimeClock, Tick
 from gridswarm.runtime.neighbours import NeighbourTable
 from gridswarm.runtime.resume import AgentRestart
@@ -64,9 +66,9 @@ class Agent:
         self.p = self.pop.rows(self.rows)
         self.x = self.pop.x0[np.asarray(self.rows)].copy()
         self.drops = DropCounter(log=lambda s: _log(f"[{', '.join(self.ids)}] {s}"))
-        launch = scenario.launch
-        batches = shard_index(self.pop.ids, launch.agents_per_process) if launch.batch else {}
-        self.batch = launch.batch and len(self.ids) > 1
+        plan = ProcessPlan.of(scenario, self.pop.ids)
+        batches = plan.batches()
+        self.batch = plan.batches_of(self.ids)
         impair = impairment(scenario, self.family, self.pop)
         self.credentials = credentials_of(scenario)
         self.exchange = exchange_of(scenario, impair is not None and impair.active)

@@ -34,6 +34,11 @@ class TickStepper:
         self._progress_s = time.monotonic()
         self._cond = threading.Condition()
 
+    @property
+    def armed(self) -> bool:
+        """Whether the main thread has handed stepping over to the tick callback (`run` was called)."""
+        return self._armed
+
     def offer(self, tick: Tick) -> bool:
         """From the tick callback: True if the stepper took the tick (armed), False if the clock should queue it."""
         with self._cond:

@@ -25,6 +25,8 @@ from typing import TYPE_CHECKING
 
 from gridswarm.bus import Guard, Login
 from gridswarm.errors import GridswarmError
+from gridswarm.names import VIEWER
+from gridswarm.plan import ProcessPlan
 from gridswarm.security.tls import ROUTER, settings, tls_folder
 from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, Envelope, Rejected, decode
 
@@ -34,7 +36,6 @@ if TYPE_CHECKING:
     from gridswarm.config.scenario import Scenario
 
 MAC_BYTES = 16
-VIEWER = "viewer"  # a read-only transport identity for observers
 REPLAY_WINDOW = 64  # seqs older than the newest seen minus this are rejected as replays
 
 
@@ -128,20 +129,6 @@ def _tls(scenario: Scenario, identity: str) -> dict | None:
     return settings(tls_folder(str(scenario.security.credentials)), identity)
 
 
-def login_groups(scenario: Scenario) -> dict[str, list[str]]:
-    """Transport identity → the participants it speaks for: a process logs in as its first agent (shard hosts
-    and bridges speak for several), the coordinator and the recorder as themselves."""
-    from gridswarm.batch import shards
-    from gridswarm.family import family
-    from gridswarm.names import COORDINATOR, RECORDER
-
-    ids = list(family(scenario.run.family).population(scenario).ids)
-    bridged = [b.ids for b in scenario.launch.bridges]
-    loose = [a for a in ids if not any(a in b for b in bridged)]
-    groups = {s[0]: s for s in [*bridged, *shards(loose, scenario.launch.agents_per_process)]}
-    return {**groups, COORDINATOR: [COORDINATOR], RECORDER: [RECORDER]}
-
-
 def access_control(scenario: Scenario, groups: dict[str, list[str]]) -> dict:
     """Zenoh ACL for the router: deny by default; everyone may subscribe under the run; each participant may put
     and hold liveliness tokens only on its own keys; the router delivers what it let in."""
@@ -177,7 +164,7 @@ def router_auth(scenario: Scenario) -> Guard:
     """(usrpwd, access_control, TLS listener) settings of the run's router; writes the password dictionary (mode
     0600) beside the credentials file."""
     creds = _load(scenario)
-    groups = login_groups(scenario)
+    groups = ProcessPlan.of(scenario).login_groups()
     names = list(groups)
     users = Path(str(scenario.security.credentials)).parent / "zenoh-users.txt"
     fd = os.open(users, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)

@@ -47,13 +47,16 @@ def _stem(name: str) -> str:
 
 
 def issue_for_run(scenario: Scenario, credentials: str | Path) -> Path:
-    """Issue the run's certificates beside its credentials file: one per transport identity (`login_groups`, the
-    viewer) and the router's, valid for the host of every endpoint it listens on. Returns the folder."""
-    from gridswarm.security.auth import VIEWER, login_groups
+    """Issue the run's certificates beside its credentials file: one per transport identity
+    (`ProcessPlan.login_groups`, the viewer) and the router's, valid for the host of every endpoint it listens on.
+    Returns the folder."""
+    from gridswarm.names import VIEWER
+    from gridswarm.plan import ProcessPlan
 
     bus = scenario.bus
     folder = tls_folder(credentials)
-    issue(folder, [*login_groups(scenario), VIEWER], [_host(e) for e in [bus.rendezvous, *(bus.listen or [])]])
+    identities = [*ProcessPlan.of(scenario).login_groups(), VIEWER]
+    issue(folder, identities, [_host(e) for e in [bus.rendezvous, *(bus.listen or [])]])
     return folder
 
 

@@ -12,9 +12,9 @@ import pytest
 from support import SCENARIOS
 
 from gridswarm.coordinator.attack.audit import read_log
-from gridswarm.coordinator.attack.experiment import emulated
-from gridswarm.coordinator.attack.response import deviation, predicted_deviation
 from gridswarm.coordinator.launch.launcher import launch, resolve
+from gridswarm.coordinator.thesis.ch2.attack import emulated
+from gridswarm.coordinator.thesis.ch2.attack_response import deviation, predicted_deviation
 from gridswarm.coordinator.thesis.ch2.metrics import Trace, read_trace
 
 pytestmark = pytest.mark.timeout(180)

@@ -1,10 +1,9 @@
 """`--net real`: agents in their own network namespaces, each behind its own delaying relay and lossy veth, a
 router, coordinator and recorder in the hub — real processes, real TCP, real kernel packet drops.
 
-Until the launcher carries the hooks (a change requested from its owner), `_launch_real` applies them around the
-real `launch`: every child's command goes through `RealNetwork.wrap`, the router check through `probe`.
-Run as a script (``python tests/test_netns_run.py SCENARIO OUT [--set …]``) it is the process the SIGINT test
-interrupts.
+The launcher builds the network itself (`real_network`): every child's command goes through `RealNetwork.wrap`,
+the router check through `probe`. Run as a script (``python tests/swarm/test_netns_run.py SCENARIO OUT
+[--set …]``) it is the process the SIGINT test interrupts.
 """
 
 from __future__ import annotations
@@ -23,7 +22,7 @@ from support import processes_mentioning
 
 from gridswarm.coordinator.launch import launcher
 from gridswarm.coordinator.net.netns import STATE_DIR, NetUnavailable, namespaces, require, run
-from gridswarm.coordinator.net.plan import real_network, run_tag
+from gridswarm.coordinator.net.plan import run_tag
 from gridswarm.coordinator.record.reader import iter_messages
 
 pytestmark = [pytest.mark.timeout(240)]  # ~20 s idle; process start-up alone takes minutes at load 100
@@ -52,27 +51,8 @@ loss = 0.1
 
 
 def _launch_real(path: Path, out: Path, sets: list[str]) -> dict:
-    """What ``gridswarm run PATH --net real`` will do once the launcher has the hooks."""
-    scenario = launcher.resolve(path, None, sets)
-    command, wait_listening = launcher._command, launcher._wait_listening
-    with real_network(scenario, out) as net:
-
-        def wait(child: launcher.Child, endpoint: str, timeout_s: float, *_probe: object) -> None:
-            deadline = time.monotonic() + timeout_s
-            while True:
-                try:
-                    return net.probe(endpoint)
-                except OSError:
-                    if child.proc.poll() is not None or time.monotonic() > deadline:
-                        raise
-                    time.sleep(0.05)
-
-        launcher._command = lambda *args: net.wrap(command(*args))
-        launcher._wait_listening = wait
-        try:
-            return launcher.launch(scenario, out)
-        finally:
-            launcher._command, launcher._wait_listening = command, wait_listening
+    """What ``gridswarm run PATH --net real`` does: the launcher builds the network and wraps every child."""
+    return launcher.launch(launcher.resolve(path, None, [*sets, "net.mode=real"]), out)
 
 
 def _leftovers(out: Path, run_id: str) -> dict[str, list]:

@@ -80,7 +80,7 @@ def test_eigenvalue_signs_of_4_24() -> None:
 def test_locked_states_are_distinct() -> None:
     s = kundur(1)
     w = np.where(s.areas[:, None] == s.areas[None, :], s.k, -0.5)
-    found = locked_states(np.full(4, 17.0), s.damping, s.inertia, w, s.lag, bif._guesses())
+    found = locked_states(np.full(4, 17.0), s.damping, s.inertia, w, s.lag, bif.initial_guesses())
     for i, a in enumerate(found):
         for b in found[i + 1 :]:
             assert np.max(np.abs(np.angle(np.exp(1j * (a.delta - b.delta))))) > 1e-6

@@ -9,8 +9,8 @@ import pytest
 from support import SCENARIOS
 
 from gridswarm.config.scenario import load_scenario
-from gridswarm.coordinator.attack.attacker import _Old, false_value, gaussian
-from gridswarm.coordinator.attack.launch import check_attacks
+from gridswarm.coordinator.attack.attacker import ReplayMemory, false_value, gaussian
+from gridswarm.coordinator.launch.attacks import check_attacks
 from gridswarm.errors import ConfigError
 from gridswarm.wire import Envelope
 
@@ -67,7 +67,7 @@ def test_forged_noise_is_seeded_per_seq_and_standard_normal() -> None:
 
 
 def test_replay_memory_gives_each_old_message_once() -> None:
-    memory = _Old(lag=0.05, dt=0.01)
+    memory = ReplayMemory(lag=0.05, dt=0.01)
     sent = []
     for k in range(20):
         env = Envelope("x", "a/1", k, round(k * 0.01, 10), 0, {})

@@ -38,9 +38,9 @@ def run_in_thread(s: TickStepper) -> tuple[threading.Thread, list[BaseException]
 
 def wait_armed(s: TickStepper) -> None:
     deadline = time.monotonic() + 2
-    while not s._armed and time.monotonic() < deadline:
+    while not s.armed and time.monotonic() < deadline:
         time.sleep(0.001)
-    assert s._armed
+    assert s.armed
 
 
 def test_ticks_before_arming_are_queued_then_stepped_in_order() -> None:

@@ -26,8 +26,8 @@ from typing import Any
 from gridswarm import scenarios
 from gridswarm.agents.inverter.family import params_of
 from gridswarm.config.attack import Attack
-from gridswarm.coordinator.attack.response import deviation, response
 from gridswarm.coordinator.launch.launcher import launch, resolve
+from gridswarm.coordinator.thesis.ch2.attack_response import deviation, response
 from gridswarm.coordinator.thesis.ch2.experiments import VARIANTS
 from gridswarm.coordinator.thesis.ch2.metrics import Trace, read_trace
 

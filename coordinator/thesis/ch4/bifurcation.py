@@ -42,7 +42,8 @@ class Sweep:
     wobble: Array  # (P,) peak-to-peak of δ_2 − δ_1 and δ_4 − δ_3 over the last window, rad
 
 
-def _guesses(seed: int = 0, extra: int = 8) -> Array:
+def initial_guesses(seed: int = 0, extra: int = 8) -> Array:
+    """Starting points for the locked-state search: every corner of {0, π}³ (δ_1 = 0) and ``extra`` random ones."""
     corners = np.array([[0.0, a, b, c] for a in (0, np.pi) for b in (0, np.pi) for c in (0, np.pi)])
     rand = np.random.default_rng(seed).uniform(0, 2 * np.pi, (extra, 4))
     rand[:, 0] = 0.0
@@ -83,7 +84,7 @@ def r1_sweep(values: Array, duration: float = 150.0, dt: float = 0.01, window: f
     same = base.areas[:, None] == base.areas[None, :]
     weights = np.stack([np.where(same, base.k, -r1) for r1 in values])
     systems = [base.with_omega(omega)] * len(values)
-    eq = [locked_states(omega, base.damping, base.inertia, w, base.lag, _guesses()) for w in weights]
+    eq = [locked_states(omega, base.damping, base.inertia, w, base.lag, initial_guesses()) for w in weights]
     sim = _simulate(systems, weights, duration, dt, window)
     return Sweep("r1", np.asarray(values, float), eq, *sim)
 

@@ -1,0 +1,72 @@
+"""``gridswarm replay``: a recording into Rerun (batched) or back onto Zenoh in recorded time."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from gridswarm.coordinator.view.cli import (
+    ConnectOpt,
+    GrpcPortOpt,
+    SaveOpt,
+    SpawnOpt,
+    WebOpt,
+    WebPortOpt,
+    fail,
+    rerun_target,
+)
+from gridswarm.errors import GridswarmError
+
+McapArg = Annotated[Path, typer.Argument(help="a recording (run.mcap)", exists=True, dir_okay=False)]
+KeysOpt = Annotated[str | None, typer.Option("--keys", help="only keys this Zenoh key expression includes")]
+StartOpt = Annotated[float | None, typer.Option("--start", help="offset from the first message, s")]
+EndOpt = Annotated[float | None, typer.Option("--end", help="offset from the first message, s (exclusive)")]
+
+
+def replay(
+    mcap: McapArg,
+    save: SaveOpt = None, web: WebOpt = False, connect: ConnectOpt = None, spawn: SpawnOpt = False,
+    grpc_port: GrpcPortOpt = 9876, web_port: WebPortOpt = 9090,
+    zenoh_: Annotated[bool, typer.Option("--zenoh", help="publish back onto Zenoh instead of Rerun")] = False,
+    rate: Annotated[float, typer.Option(help="--zenoh: playback speed factor")] = 1.0,
+    loop: Annotated[bool, typer.Option(help="--zenoh: start over at the end, until interrupted")] = False,
+    start: StartOpt = None, end: EndOpt = None, keys: KeysOpt = None,
+    listen: Annotated[str, typer.Option(help="--zenoh: endpoint to listen on")] = "tcp/127.0.0.1:7447",
+    zenoh_connect: Annotated[str | None, typer.Option(help="--zenoh: connect here instead of listening")] = None,
+    wait: Annotated[float, typer.Option(help="--zenoh: wait this long for subscribers, s")] = 5.0,
+) -> None:
+    """Replay a recording into Rerun (batched, the live viewer's conversion) or back onto Zenoh in time."""
+    from gridswarm.config.scenario import BusConfig
+    from gridswarm.coordinator.replay.play import describe, replay_to_rerun, replay_to_zenoh, window
+
+    try:
+        win = window(mcap, start, end, keys)
+        if zenoh_:
+            bus = BusConfig(rendezvous=zenoh_connect or listen)
+            run = describe(mcap)
+            typer.echo(f"watch with: gridswarm view --run {run.run_id} --family {run.family} "
+                       f"--endpoint {zenoh_connect or listen}", err=True)
+            out = replay_to_zenoh(mcap, bus, "member" if zenoh_connect else "rendezvous", win, rate, loop, wait)
+        else:
+            out = replay_to_rerun(mcap, rerun_target(save, web, connect, spawn, grpc_port, web_port), win,
+                                  then=_serve_until_interrupted if web else None)
+    except GridswarmError as exc:
+        fail(exc)
+    except KeyboardInterrupt:
+        raise typer.Exit(130) from None
+    typer.echo(json.dumps(out))
+
+
+def _serve_until_interrupted(done: dict) -> None:
+    import time
+
+    typer.echo(f"web viewer: {done['web_url']} (Ctrl-C to stop)", err=True)
+    while True:
+        time.sleep(1.0)
+
+
+def register(app: typer.Typer) -> None:
+    app.command()(replay)
