@@ -48,21 +48,29 @@ def run(
     set_: SetOpt = None,
     timeout: Annotated[float, typer.Option(help="fail a run that has not ended after this many wall seconds")] = 600,
     net: Annotated[str | None, typer.Option(help="none | emulated | real (default: the scenario's net.mode)")] = None,
-    view: Annotated[bool, typer.Option("--view", help="watch the run live in the Rerun viewer (spawned)")] = False,
+    view: Annotated[bool, typer.Option("--view", help="watch the run live in the native Rerun viewer")] = False,
+    web: Annotated[bool, typer.Option("--web", help="watch the run live in the web viewer (prints its URL)")] = False,
     save_rrd: Annotated[bool, typer.Option("--save-rrd", help="save the live view as OUT/run.rrd")] = False,
 ) -> None:
     """Run a scenario: every agent as its own OS process (or in-process with --mode engine)."""
     from gridswarm.config.environ import out_dir, scenario_args
     from gridswarm.coordinator.launch.launcher import launch, merge_recorder_report, resolve
     from gridswarm.coordinator.report.summary_table import print_summary
+    from gridswarm.coordinator.view.display import NO_DISPLAY_EXIT, NoDisplayError, require_display
 
+    if view:
+        try:
+            require_display()
+        except NoDisplayError as exc:
+            _fail(exc, NO_DISPLAY_EXIT)
     if net is not None:
         set_ = [*(set_ or []), f"net.mode={net}"]
     try:
         out = out_dir(out, Path("gridswarm-run"))
         path, overrides = scenario_args(scenario, set_)
         resolved = resolve(path, mode, overrides)  # type: ignore[arg-type]
-        sinks = (["--spawn"] if view else []) + (["--save", str(out / "run.rrd")] if save_rrd else [])
+        sinks = (["--spawn"] if view else []) + (["--web"] if web else []) + (
+            ["--save", str(out / "run.rrd")] if save_rrd else [])
         summary = launch(resolved, out, timeout, view=sinks or None)
     except KeyboardInterrupt:
         with contextlib.suppress(GridswarmError):

@@ -113,8 +113,12 @@ class Swarm:
         if self.view is not None:  # first, so it hears step 0; no participant: the run never waits for it
             ready = self.out / "viewer.ready"
             ready.unlink(missing_ok=True)  # left by an earlier run into the same folder
-            viewer = self.spawn("viewer", "view", "--scenario", scen, "--ready-file", str(ready), *self.view)
+            viewer = self.spawn("viewer", "view", "--scenario", scen, "--ready-file", str(ready), "--until-end",
+                                *self.view)
             wait_file(viewer, ready, sc.timing.join_timeout_s)
+            if url := json.loads(ready.read_text()).get("web_url"):
+                print(f"web viewer: {url} (until the run ends; `gridswarm replay OUT/run.mcap --web` after)",
+                      file=sys.stderr, flush=True)
         self.faults.start()  # its observer hears the coordinator from the announcement on
         self.spawn("coordinator", "coordinator", "--scenario", scen, "--out", str(self.out))
         if sc.record.enabled:
@@ -173,6 +177,9 @@ class Swarm:
             if c.name == "viewer":
                 with contextlib.suppress(subprocess.TimeoutExpired):
                     c.proc.wait(timeout=self.scenario.timing.end_timeout_s)
+                if c.proc.returncode:  # it never fails the run, but it is not silent either
+                    print(f"the viewer exited with code {c.proc.returncode}: {c.tail().strip()[-300:]}",
+                          file=sys.stderr, flush=True)
 
     def stop(self) -> None:
         """SIGINT to agents and coordinator, then the recorder, the viewer, the router; SIGKILL whatever lingers."""

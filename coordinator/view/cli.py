@@ -22,8 +22,10 @@ WebPortOpt = Annotated[int, typer.Option(help="HTTP port of the web viewer (--we
 
 
 def fail(exc: BaseException) -> None:
+    from gridswarm.coordinator.view.display import NO_DISPLAY_EXIT, NoDisplayError
+
     typer.echo(f"error: {exc}", err=True)
-    raise typer.Exit(1)
+    raise typer.Exit(NO_DISPLAY_EXIT if isinstance(exc, NoDisplayError) else 1)
 
 
 def rerun_target(save: Path | None, web: bool, connect: str | None, spawn: bool, grpc_port: int, web_port: int):

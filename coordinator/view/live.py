@@ -243,6 +243,6 @@ def run_viewer(bus: Any, run: str, sink: Sink, *, until_end: bool = True, durati
         signal.signal(signal.SIGTERM, stop)
         signal.signal(signal.SIGINT, stop)
         if ready_file is not None:
-            ready_file.write_text(run)
+            ready_file.write_text(json.dumps({"run": run, "web_url": sink.web_url}))
         node.watch(until_end, duration_s)
         return node.report()

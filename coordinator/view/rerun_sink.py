@@ -10,6 +10,8 @@ the same run hold the same timelines.
 from __future__ import annotations
 
 import math
+import shutil
+import sys
 import urllib.parse
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -30,6 +32,16 @@ from gridswarm.coordinator.view.convert import (
     field_path,
     swarm_path,
 )
+from gridswarm.coordinator.view.display import require_display
+from gridswarm.errors import GridswarmError
+
+
+class ViewerGoneError(GridswarmError):
+    def __init__(self, target: Target, exc: BaseException) -> None:
+        where = target.connect or f"rerun+http://127.0.0.1:{target.grpc_port}/proxy"
+        super().__init__(f"the Rerun viewer at {where} did not take the data ({str(exc).splitlines()[0]}); "
+                         "was its window closed?")
+
 
 APP_ID = "gridswarm"
 SIM, WALL = "sim_time", "wall_time"
@@ -50,6 +62,15 @@ class Target:
     spawn: bool = False
     grpc_port: int = 9876
     web_port: int = 9090
+
+    def __post_init__(self) -> None:
+        if self.spawn and self.web:
+            raise GridswarmError("the native viewer and --web would both listen on the gRPC port: choose one")
+
+    @property
+    def native(self) -> bool:
+        """The native viewer: asked for, or the default when no other sink is."""
+        return self.spawn or not (self.save is not None or self.web or self.connect)
 
 
 @dataclass(frozen=True)
@@ -79,14 +100,28 @@ class Sink:
             sinks.append(rr.GrpcServerSink(bind_ip="127.0.0.1", port=target.grpc_port))
         if target.connect:
             sinks.append(rr.GrpcSink(target.connect))
-        if target.spawn or not sinks:
-            rr.spawn(port=target.grpc_port, connect=False)
+        if target.native:
+            require_display()
+            self._spawn(target.grpc_port)
             sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{target.grpc_port}/proxy"))
         self.rec.set_sinks(*sinks, default_blueprint=blueprint)
         if target.web:
             grpc = f"rerun+http://127.0.0.1:{target.grpc_port}/proxy"
             rr.serve_web_viewer(web_port=target.web_port, open_browser=False, connect_to=grpc)
             self.web_url = f"http://127.0.0.1:{target.web_port}/?url={urllib.parse.quote(grpc, safe='')}"
+
+    def _spawn(self, port: int) -> None:
+        """The native viewer, on this stream (the global one was never initialised: spawn would be skipped as
+        "disabled"). The executable is found on PATH or beside this Python (a venv that is not activated)."""
+        exe = shutil.which("rerun") or shutil.which("rerun", path=str(Path(sys.executable).parent))
+        if exe is None:
+            raise GridswarmError("the Rerun viewer `rerun` is neither on PATH nor beside this Python; it comes with "
+                                 "rerun-sdk (pip install 'rerun-sdk==0.41.*'), or use --web")
+        try:
+            rr.spawn(port=port, connect=False, recording=self.rec, executable_path=exe)
+        except RuntimeError as exc:
+            raise GridswarmError(f"the native Rerun viewer did not start: {str(exc).strip().splitlines()[0]}") \
+                from None
 
     def __enter__(self) -> Sink:
         return self
@@ -96,11 +131,16 @@ class Sink:
 
     def flush(self) -> None:
         """Block until everything sent so far has reached the sinks."""
-        self.rec.flush()
+        try:
+            self.rec.flush()
+        except RuntimeError as exc:  # a gRPC sink whose viewer went away (closed, or never came up)
+            raise ViewerGoneError(self.target, exc) from None
 
     def close(self) -> None:
-        self.rec.flush()
-        self.rec.disconnect()
+        try:
+            self.flush()
+        finally:
+            self.rec.disconnect()
 
     def send(self, batch: Batch) -> None:
         for cols in batch.scalars:
