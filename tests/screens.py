@@ -4,10 +4,11 @@ Debian packages (`.ci/run` installs them): ``xvfb x11-apps mesa-vulkan-drivers``
 screen is dumped with ``xwd``), ``chromium`` for the web viewer (driven over the DevTools protocol with
 ``websocket-client``). A missing one fails the test with the install command.
 
-What "shows the run" means, measured on the screenshots: the share of strongly coloured pixels (the plotted
-series, the phase circle's points). The empty viewer (its welcome screen) is grey and white but for a button and
-a warning badge: 0.3 % of its pixels; a viewer holding a Kuramoto run showed 0.85–1.0 %. A test asks for twice the
-empty viewer's share, measured in the same test, on the same screen size.
+What "shows the run" means, measured on the screenshots: how many distinct strong colours it holds (pixels whose
+channels differ by more than 80 of 255, counted at 4 bits per channel). Each plotted series and each point of the
+phase circle has a colour of its own; the empty viewer (its welcome page) is grey and white but for a button and
+a warning badge. At 1280×800: 38–42 colours empty, 140–157 with a Kuramoto run, native and web alike. A test asks
+for twice the empty viewer's count, measured in the same test on the same screen.
 """
 
 from __future__ import annotations
@@ -48,12 +49,13 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def colourful(png: Path) -> float:
-    """Share of pixels whose channels differ by more than 80 (of 255): coloured lines and points, not UI grey."""
+def colours(png: Path) -> int:
+    """Distinct strong colours (4 bits per channel) of a screenshot: plotted series, not the UI's greys."""
     from PIL import Image
 
     rgb = np.asarray(Image.open(png).convert("RGB")).astype(np.int16)
-    return float(((rgb.max(axis=-1) - rgb.min(axis=-1)) > 80).mean())
+    strong = rgb[(rgb.max(axis=-1) - rgb.min(axis=-1)) > 80] // 16
+    return len(np.unique(strong @ np.array([256, 16, 1])))
 
 
 def keep(png: Path, name: str) -> None:
@@ -62,17 +64,17 @@ def keep(png: Path, name: str) -> None:
         shutil.copyfile(png, Path(KEEP) / name)
 
 
-def until_colourful(shoot: Callable[[Path], None], out: Path, at_least: float, timeout_s: float) -> float:
-    """Screenshots every second until one is at least ``at_least`` colourful; returns the last share."""
+def until_colours(shoot: Callable[[Path], None], out: Path, at_least: int, timeout_s: float) -> int:
+    """Screenshots every second until one holds at least ``at_least`` colours; returns the last count."""
     deadline = time.monotonic() + timeout_s
-    share = 0.0
+    count = 0
     while time.monotonic() < deadline:
         shoot(out)
-        share = colourful(out)
-        if share >= at_least:
+        count = colours(out)
+        if count >= at_least:
             break
         time.sleep(1.0)
-    return share
+    return count
 
 
 # -- the native viewer on Xvfb ------------------------------------------------------------------------------------

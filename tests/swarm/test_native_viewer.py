@@ -16,7 +16,7 @@ from pathlib import Path
 
 import psutil
 import pytest
-from screens import KEEP, colourful, free_port, keep, need, until_colourful, x_screenshot, xvfb
+from screens import KEEP, colours, free_port, keep, need, until_colours, x_screenshot, xvfb
 from support import SCENARIOS, gridswarm
 
 pytestmark = pytest.mark.timeout(240)
@@ -29,21 +29,21 @@ def screen() -> Iterator[dict[str, str]]:
 
 
 @pytest.fixture(scope="module")
-def empty_share(screen: dict[str, str], tmp_path_factory: pytest.TempPathFactory) -> float:
-    """The empty viewer's colourful share on this screen (its welcome page), the baseline of every check."""
+def empty_colours(screen: dict[str, str], tmp_path_factory: pytest.TempPathFactory) -> int:
+    """The empty viewer's colour count on this screen (its welcome page), the baseline of every check."""
     out = tmp_path_factory.mktemp("empty") / "empty.png"
     viewer = subprocess.Popen([need("rerun", "rerun-sdk"), "--port", str(free_port())], env=screen,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        share = until_colourful(lambda p: x_screenshot(screen, p), out, 1e-4, 60)  # the window is up and drawn
+        count = until_colours(lambda p: x_screenshot(screen, p), out, 1, 60)  # the window is up and drawn
         for _ in range(2):  # and as it settles
             x_screenshot(screen, out)
-            share = max(share, colourful(out))
+            count = max(count, colours(out))
     finally:
         viewer.terminate()
         viewer.wait(10)
-    assert 0 < share < 0.005, share
-    return share
+    assert count > 0, count
+    return count
 
 
 @pytest.fixture(scope="module")
@@ -64,7 +64,7 @@ def _viewers_on(port: int) -> list[psutil.Process]:
     return found
 
 
-def _shown(screen: dict[str, str], args: list[str], port: int, out: Path, empty: float, timeout: float) -> float:
+def _shown(screen: dict[str, str], args: list[str], port: int, out: Path, empty: int, timeout: float) -> int:
     """Run a gridswarm command that spawns the viewer on ``port``; screenshot until the run shows; stop the viewer."""
     log = out.with_suffix(".log")
     with log.open("w") as f:  # not a pipe: the detached viewer inherits it and would hold it open
@@ -74,35 +74,35 @@ def _shown(screen: dict[str, str], args: list[str], port: int, out: Path, empty:
     try:
         assert proc.returncode == 0, log.read_text()[-3000:]
         assert viewers, f"no viewer listens on {port}:\n{log.read_text()[-3000:]}"
-        share = until_colourful(lambda p: x_screenshot(screen, p), out, 2 * empty, 60)
+        count = until_colours(lambda p: x_screenshot(screen, p), out, 2 * empty, 60)
         if KEEP:  # for docs/screenshots: the whole run, once the viewer has caught up
             time.sleep(8)
             x_screenshot(screen, out)
-        return share
+        return count
     finally:
         for v in viewers:
             v.kill()
 
 
-def test_replay_starts_the_native_viewer_and_it_shows_the_run(screen: dict[str, str], empty_share: float,
+def test_replay_starts_the_native_viewer_and_it_shows_the_run(screen: dict[str, str], empty_colours: int,
                                                               recording: Path, tmp_path: Path) -> None:
     port = free_port()
     shot = tmp_path / "replay.png"
-    share = _shown(screen, ["replay", str(recording), "--grpc-port", str(port)], port, shot, empty_share, 120)
+    count = _shown(screen, ["replay", str(recording), "--grpc-port", str(port)], port, shot, empty_colours, 120)
     keep(shot, "native_viewer_replay.png")
-    assert share >= 2 * empty_share, (share, empty_share)
+    assert count >= 2 * empty_colours, (count, empty_colours)
 
 
-def test_run_view_streams_a_live_run_into_the_native_viewer(screen: dict[str, str], empty_share: float,
+def test_run_view_streams_a_live_run_into_the_native_viewer(screen: dict[str, str], empty_colours: int,
                                                            tmp_path: Path) -> None:
     """`run --view` starts the viewer process, which spawns the native viewer on its default port."""
     port = 9876  # `run --view` takes no port: the viewer's default
     assert not _viewers_on(port), "a viewer already listens on 9876"
     shot = tmp_path / "live.png"
-    share = _shown(screen, ["run", str(SCENARIOS / "kuramoto.toml"), "--mode", "realtime", "--view",
-                            "--out", str(tmp_path / "run")], port, shot, empty_share, 150)
+    count = _shown(screen, ["run", str(SCENARIOS / "kuramoto.toml"), "--mode", "realtime", "--view",
+                            "--out", str(tmp_path / "run")], port, shot, empty_colours, 150)
     keep(shot, "native_viewer_live.png")
-    assert share >= 2 * empty_share, (share, empty_share)
+    assert count >= 2 * empty_colours, (count, empty_colours)
 
 
 @pytest.mark.parametrize("args", [["replay", "{mcap}"], ["view", "--run", "r1", "--family", "kuramoto"],
