@@ -86,7 +86,7 @@ def run_engine(scenario: Scenario, out: Path) -> dict[str, Any]:
     t0 = time.perf_counter()
     with McapRecorder(
         out / "run.mcap", chunk_bytes=rec_conf.chunk_bytes, flush_s=rec_conf.flush_s,
-        metadata=run_metadata(scenario), attachments=[scenario_attachment(scenario)],
+        metadata=run_metadata(scenario), attachments=[scenario_attachment(scenario)], encoding=rec_conf.encoding,
     ) as rec:
 
         def record(k: int, published: Published) -> None:

@@ -6,7 +6,8 @@ complete file: it decompresses the chunk, reads the chunk's *message index* reco
 offset of every message — MCAP writes them after each chunk) as numpy arrays, and reads each message's length
 from its record header by fancy indexing. A group of chunks becomes one buffer; a `TopicBatch` is then just
 arrays of offsets into it. Chunks outside the time window or without a wanted channel are skipped unread.
-A truncated recording (no summary, no index) goes through `iter_messages`, which stops at its last whole record.
+A truncated recording (no summary, no index) goes through `iter_messages`, which stops at its last whole record;
+so does one stored as json or protobuf, whose messages `iter_messages` hands over re-encoded in msgpack.
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ from mcap.records import Chunk
 from mcap.stream_reader import get_chunk_data_stream
 from mcap.summary import Summary
 
-from gridswarm.coordinator.record.reader import MSGPACK, REJECTED_SUFFIX, is_complete, iter_messages
+from gridswarm.coordinator.record.encodings import MSGPACK
+from gridswarm.coordinator.record.reader import RAW, REJECTED_SUFFIX, is_complete, iter_messages
 
 _HEAD = struct.Struct("<BQ")  # opcode u8, record length u64
 _INDEX_HEAD = struct.Struct("<HI")  # message index: channel id u16, entries length u32 (bytes)
@@ -105,14 +107,17 @@ def channel_topics(path: str | Path, rejected: bool = False) -> list[str]:
     ``<key>#rejected`` topics of payloads the recorder kept verbatim."""
     s = summary(path)
     if s is not None:
-        return list(dict.fromkeys(c.topic for c in s.channels.values() if rejected or c.message_encoding == MSGPACK))
+        return list(dict.fromkeys(c.topic for c in s.channels.values() if rejected or c.message_encoding != RAW))
     return list(dict.fromkeys(m.topic for m in iter_messages(path) if rejected or m.envelope is not None))
 
 
 def iter_batches(path: str | Path, window: Window = EVERYTHING, group: int = 200_000) -> Iterator[list[TopicBatch]]:
     """Groups of per-topic batches of about ``group`` messages each (valid envelopes only)."""
     s = summary(path)
-    yield from (_linear(path, window, group) if s is None else _chunked(path, s, window, group))
+    if s is None or any(c.message_encoding not in (MSGPACK, RAW) for c in s.channels.values()):
+        yield from _linear(path, window, group)  # truncated, or json / protobuf: through the reader, as msgpack
+    else:
+        yield from _chunked(path, s, window, group)
 
 
 def _linear(path: str | Path, window: Window, group: int) -> Iterator[list[TopicBatch]]:

@@ -1,12 +1,20 @@
-"""Recording tools on the command line: `gridswarm recover`."""
+"""Recording tools on the command line: `gridswarm recover`, `gridswarm export`."""
 
 from __future__ import annotations
 
 import json
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
 import typer
+
+from gridswarm.errors import GridswarmError
+
+
+class ExportEncoding(StrEnum):
+    protobuf = "protobuf"
+    json = "json"
 
 
 def register(app: typer.Typer) -> None:
@@ -21,3 +29,22 @@ def register(app: typer.Typer) -> None:
         target = out or recording.with_suffix(".recovered.mcap")
         counts = rebuild(recording, target)
         typer.echo(json.dumps({"out": str(target), **counts}))
+
+    @app.command("export")
+    def export_(
+        recording: Annotated[Path, typer.Argument(help="a run.mcap", exists=True, dir_okay=False)],
+        encoding: Annotated[ExportEncoding, typer.Option(
+            help="protobuf: Foxglove and Rerun's MCAP loader decode every field; json: with the jsonschema schemas")]
+        = ExportEncoding.protobuf,
+        out: Annotated[Path | None, typer.Option("--out", "-o", help="default: RECORDING.ENCODING.mcap")] = None,
+    ) -> None:
+        """Write a recording with protobuf or json messages (msgpack stays on the wire and in run.mcap)."""
+        from gridswarm.coordinator.record.export import export
+
+        target = out or recording.with_suffix(f".{encoding.value}.mcap")
+        try:
+            counts = export(recording, target, encoding.value)
+        except GridswarmError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(1) from None
+        typer.echo(json.dumps(counts))

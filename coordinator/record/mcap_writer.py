@@ -1,8 +1,9 @@
-"""The MCAP recorder: every message heard on the bus, as received, in one indexed file (DESIGN.md §2).
+"""The MCAP recorder: every message heard on the bus, as received, in one indexed file.
 
 It mirrors mcap's writer lifecycle — start, add, finish — as a context manager. The layout it writes is the one
-`gridswarm.coordinator.record.reader` reads: one channel per key, msgpack messages, a jsonschema schema per message
-type, zstd chunks; payloads that fail `gridswarm.wire.decode` are kept verbatim on ``<key>#rejected``.
+`gridswarm.coordinator.record.reader` reads: one channel per key, msgpack messages (or json / protobuf:
+`encodings`), a schema per message type, zstd chunks; payloads that fail `gridswarm.wire.decode` are kept
+verbatim on ``<key>#rejected``.
 
 Durability: a chunk is written and handed to the OS once it reaches ``chunk_bytes`` or once ``flush_s`` has passed
 since the previous one, so a kill -9 loses at most about ``flush_s`` of messages and the rest stays readable.
@@ -23,7 +24,6 @@ from __future__ import annotations
 import contextlib
 import errno
 import io
-import json
 import threading
 import time
 from collections import Counter
@@ -37,7 +37,9 @@ from mcap.records import Message
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from gridswarm.coordinator.record.reader import MSGPACK, RAW, REJECTED_SUFFIX, RecordingError
+from gridswarm.coordinator.record.encodings import MSGPACK
+from gridswarm.coordinator.record.encodings import encoding as encoding_named
+from gridswarm.coordinator.record.reader import RAW, REJECTED_SUFFIX, RecordingError
 from gridswarm.wire import Rejected, decode, message_type
 
 __all__ = ["McapRecorder", "RecorderWriteError"]
@@ -76,12 +78,14 @@ class McapRecorder:
         flush_s: float = 0.5,
         metadata: Mapping[str, Mapping[str, str]] | None = None,
         attachments: list[tuple[str, str, bytes]] | None = None,
+        encoding: str = MSGPACK,
     ) -> None:
         if chunk_bytes <= 0:
             raise RecordingError(path, f"chunk_bytes must be positive, got {chunk_bytes}")
         if not flush_s >= 0:
             raise RecordingError(path, f"flush_s must be >= 0 s, got {flush_s}")
         self.path = Path(path)
+        self.encoding = encoding_named(encoding)  # how valid messages are stored; msgpack: as the bus carried them
         self._chunk_bytes = chunk_bytes
         self._flush_s = flush_s  # s of wall time
         self._pending_metadata = [(name, _check_metadata(path, name, data)) for name, data in (metadata or {}).items()]
@@ -190,9 +194,8 @@ class McapRecorder:
                 ok = False
             else:
                 channel = self._channel(writer, key, env.type)
-                writer.add_message(
-                    channel, log_time=log_time_ns, data=payload, publish_time=env.t_pub, sequence=env.seq & _UINT32
-                )
+                writer.add_message(channel, log_time=log_time_ns, data=self.encoding.encode(env, payload),
+                                   publish_time=env.t_pub, sequence=env.seq & _UINT32)
                 self._per_key[key] += 1
                 ok = True
             self._bytes += len(payload)
@@ -277,9 +280,10 @@ class McapRecorder:
         else:
             schema = self._schemas.get(type_name)
             if schema is None:
-                data = json.dumps(message_type(type_name).json_schema()).encode()
-                schema = self._schemas[type_name] = writer.register_schema(type_name, "jsonschema", data)
-            channel = writer.register_channel(key, MSGPACK, schema, {})
+                mt, enc = message_type(type_name), self.encoding
+                schema = writer.register_schema(enc.schema_name(mt), enc.schema_encoding, enc.schema_data(mt))
+                self._schemas[type_name] = schema
+            channel = writer.register_channel(key, self.encoding.name, schema, {})
         self._channels[slot] = channel
         return channel
 

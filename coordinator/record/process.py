@@ -161,7 +161,7 @@ def run_recorder(scenario: Scenario, out: Path) -> dict[str, Any]:
         open_session(scenario.bus, login=transport_login(scenario, RECORDER)) as session,
         McapRecorder(
             out / "run.mcap", chunk_bytes=rec_conf.chunk_bytes, flush_s=rec_conf.flush_s,
-            metadata=run_metadata(scenario), attachments=[scenario_attachment(scenario)],
+            metadata=run_metadata(scenario), attachments=[scenario_attachment(scenario)], encoding=rec_conf.encoding,
         ) as rec,
         RecorderNode(session, scenario, rec) as node,
     ):

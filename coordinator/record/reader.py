@@ -1,7 +1,8 @@
 """Reading recordings back: messages, per-agent trajectories, run metadata and attachments.
 
 This module owns the file layout `McapRecorder` writes (DESIGN.md §2): one channel per key with
-``message_encoding = "msgpack"`` and a ``jsonschema`` schema per message type; payloads that failed
+``message_encoding = "msgpack"`` and a ``jsonschema`` schema per message type (or ``json`` / ``protobuf``, see
+`encodings`: read back into the same envelopes, ``raw`` then re-encoded in msgpack); payloads that failed
 `gridswarm.wire.decode` sit verbatim on ``<key>#rejected`` channels (no schema, ``application/octet-stream``).
 
 A recording whose writer was killed has no footer or summary. It is read linearly instead, and the reading stops
@@ -20,18 +21,19 @@ from fnmatch import fnmatchcase
 from pathlib import Path
 from typing import Any
 
-import msgpack
 import numpy as np
 from mcap.exceptions import EndOfFile
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import Attachment, Channel, McapRecord, Message, Metadata
+from mcap.records import Attachment, Channel, McapRecord, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import MCAP0_MAGIC
 
 from gridswarm.batch import BATCH_SUFFIX
+from gridswarm.coordinator.record import encodings
+from gridswarm.coordinator.record.encodings import MSGPACK
 from gridswarm.errors import GridswarmError
-from gridswarm.wire import Envelope
+from gridswarm.wire import Envelope, encode
 
 __all__ = [
     "MSGPACK",
@@ -40,6 +42,7 @@ __all__ = [
     "RecordedMessage",
     "RecordingError",
     "Trajectory",
+    "attachment_records",
     "attachments",
     "is_complete",
     "iter_messages",
@@ -47,7 +50,6 @@ __all__ = [
     "trajectories",
 ]
 
-MSGPACK = "msgpack"  # message encoding of valid envelopes (MCAP registry name)
 RAW = "application/octet-stream"  # message encoding of rejected payloads: opaque bytes, no schema
 REJECTED_SUFFIX = "#rejected"  # '#' cannot occur in a Zenoh key expression, so topics never collide
 
@@ -105,15 +107,18 @@ def iter_messages(path: str | Path, *, topics: str | None = None) -> Iterator[Re
     """
     if not is_complete(path):
         channels: dict[int, Channel] = {}
+        schemas: dict[int, Schema] = {}
         for record in scan_records(path):
-            if isinstance(record, Channel):
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
                 channels[record.id] = record
             elif isinstance(record, Message):
                 channel = channels.get(record.channel_id)
                 if channel is None:
                     raise RecordingError(path, f"message on channel {record.channel_id}, which was never declared")
                 if topics is None or fnmatchcase(channel.topic, topics):
-                    yield _recorded(path, channel, record)
+                    yield _recorded(path, channel, record, schemas.get(channel.schema_id))
         return
     with open(path, "rb") as f:
         reader = make_reader(f, validate_crcs=True)
@@ -123,9 +128,9 @@ def iter_messages(path: str | Path, *, topics: str | None = None) -> Iterator[Re
             wanted = sorted({c.topic for c in summary.channels.values() if fnmatchcase(c.topic, topics)})
             if not wanted:
                 return
-        for _schema, channel, message in reader.iter_messages(topics=wanted, log_time_order=False):
+        for schema, channel, message in reader.iter_messages(topics=wanted, log_time_order=False):
             if topics is None or fnmatchcase(channel.topic, topics):
-                yield _recorded(path, channel, message)
+                yield _recorded(path, channel, message, schema)
 
 
 def trajectories(path: str | Path, msg_type: str, field: str) -> dict[str, Trajectory]:
@@ -173,21 +178,30 @@ def metadata(path: str | Path) -> dict[str, dict[str, str]]:
 
 def attachments(path: str | Path) -> dict[str, bytes]:
     """Attachment contents by name (a later attachment of the same name wins)."""
+    return {a.name: a.data for a in attachment_records(path)}
+
+
+def attachment_records(path: str | Path) -> list[Attachment]:
+    """The attachment records, in file order (name, media type, times and data)."""
     if is_complete(path):
         with open(path, "rb") as f:
-            return {a.name: a.data for a in make_reader(f).iter_attachments()}
-    return {r.name: r.data for r in scan_records(path) if isinstance(r, Attachment)}
+            return list(make_reader(f).iter_attachments())
+    return [r for r in scan_records(path) if isinstance(r, Attachment)]
 
 
-def _recorded(path: str | Path, channel: Channel, message: Message) -> RecordedMessage:
-    envelope = None
-    if channel.message_encoding == MSGPACK:
+def _recorded(path: str | Path, channel: Channel, message: Message, schema: Schema | None) -> RecordedMessage:
+    envelope, raw = None, bytes(message.data)
+    if channel.message_encoding != RAW:
         try:
-            m = msgpack.unpackb(message.data, raw=False)
+            read = encodings.reader(channel.message_encoding, schema.name if schema else "",
+                                    schema.data if schema else b"")
+            m = read(message.data)
             envelope = Envelope(m["type"], m["src"], m["seq"], float(m["t_sim"]), m["t_pub"], m["body"])
         except Exception as exc:  # the recorder validated it, so this is a damaged file, not bad input
             raise RecordingError(path, f"undecodable message on {channel.topic}: {exc!r}") from exc
-    return RecordedMessage(channel.topic, message.log_time, message.publish_time, envelope, bytes(message.data))
+        if channel.message_encoding != MSGPACK:  # what the bus carried: the same envelope in msgpack
+            raw = encode(m["type"], m["src"], m["seq"], m["t_sim"], m["body"], m["t_pub"])
+    return RecordedMessage(channel.topic, message.log_time, message.publish_time, envelope, raw)
 
 
 class _Prefix:

@@ -65,6 +65,9 @@ class RecordConfig(Strict):
     enabled: bool = True
     chunk_bytes: int = Field(256 * 1024, gt=0)
     flush_s: float = Field(0.5, gt=0, description="force a chunk out at least this often")
+    encoding: Literal["msgpack", "json", "protobuf"] = Field(
+        "msgpack", description="how run.mcap stores messages: msgpack as the bus carries them; json or protobuf "
+        "(schemas generated per message type) for Foxglove, Rerun's MCAP loader and other MCAP tools")
 
 
 class SecurityConfig(Strict):
