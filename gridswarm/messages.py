@@ -29,6 +29,11 @@ TICK = MessageType(
     "Lockstep barrier: agents compute step k with neighbour values of step k-1.",
 )
 REF = MessageType("coord.ref", {"refs": Field("map")}, "References from the timeline (real-time mode).")
+CLOCK = MessageType(
+    "coord.clock",
+    {"rate": Field("float", lo=0.0, doc="playback rate"), "paused": Field("int", lo=0, hi=1, doc="1 while paused")},
+    "A replay's position as simulated time (t_sim), published by `gridswarm replay --zenoh --clock`.",
+)
 EVENT = MessageType("coord.event", {"name": Field("str"), "refs": Field("map")}, "A timeline event.")
 STATUS = MessageType(
     "coord.status",
@@ -105,4 +110,4 @@ RESUME = MessageType(
     "A restarted process rejoins a running run: its checkpoint and its neighbours' values from the board.",
 )
 
-register_all([RUN, TICK, REF, EVENT, STATUS, AGENT_STATUS, LINKS, RECORDER_STATUS, CHECKPOINT, RESUME])
+register_all([RUN, TICK, REF, CLOCK, EVENT, STATUS, AGENT_STATUS, LINKS, RECORDER_STATUS, CHECKPOINT, RESUME])

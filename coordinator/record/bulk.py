@@ -41,21 +41,23 @@ _PAYLOAD_AT = _HEAD.size + 2 + 4 + 8 + 8  # message record: header, channel, seq
 
 @dataclass(frozen=True)
 class Window:
-    """Which messages to read: keys included by a Zenoh key expression (e.g. ``gs/*/kuramoto/1/**``) and
-    log-time bounds in ns (inclusive start, exclusive end)."""
+    """Which messages to read: keys included by a Zenoh key expression (e.g. ``gs/*/kuramoto/1/**``) and by
+    none of ``exclude``, and log-time bounds in ns (inclusive start, exclusive end)."""
 
     keys: str | None = None
     start_ns: int | None = None
     end_ns: int | None = None
+    exclude: tuple[str, ...] = ()  # key expressions whose keys are left out
 
     def wants_time(self, t: int) -> bool:
         return (self.start_ns is None or t >= self.start_ns) and (self.end_ns is None or t < self.end_ns)
 
     def wants_topic(self, topic: str) -> bool:
         """A rejected payload's topic (``<key>#rejected``) is judged by its key."""
-        if self.keys is None:
-            return True
-        return zenoh.KeyExpr(self.keys).includes(zenoh.KeyExpr(topic.removesuffix(REJECTED_SUFFIX)))
+        key = zenoh.KeyExpr(topic.removesuffix(REJECTED_SUFFIX))
+        if any(zenoh.KeyExpr(x).includes(key) for x in self.exclude):
+            return False
+        return self.keys is None or zenoh.KeyExpr(self.keys).includes(key)
 
 
 EVERYTHING = Window()

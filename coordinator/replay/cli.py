@@ -1,8 +1,9 @@
-"""``gridswarm replay``: a recording into Rerun (batched) or back onto Zenoh in recorded time."""
+"""``gridswarm replay``: a recording into Rerun (batched) or back onto Zenoh, paced like ``ros2 bag play``."""
 
 from __future__ import annotations
 
 import json
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
@@ -22,8 +23,15 @@ from gridswarm.errors import GridswarmError
 
 McapArg = Annotated[Path, typer.Argument(help="a recording (run.mcap)", exists=True, dir_okay=False)]
 KeysOpt = Annotated[str | None, typer.Option("--keys", help="only keys this Zenoh key expression includes")]
+ExcludeOpt = Annotated[list[str] | None, typer.Option("--exclude", help="leave out keys this key expression "
+                                                      "includes (repeatable)")]
 StartOpt = Annotated[float | None, typer.Option("--start", help="offset from the first message, s")]
 EndOpt = Annotated[float | None, typer.Option("--end", help="offset from the first message, s (exclusive)")]
+
+
+class Pace(StrEnum):
+    sim = "sim"
+    recv = "recv"
 
 
 def replay(
@@ -31,25 +39,36 @@ def replay(
     save: SaveOpt = None, web: WebOpt = False, connect: ConnectOpt = None, spawn: SpawnOpt = False,
     grpc_port: GrpcPortOpt = 9876, web_port: WebPortOpt = 9090,
     zenoh_: Annotated[bool, typer.Option("--zenoh", help="publish back onto Zenoh instead of Rerun")] = False,
-    rate: Annotated[float, typer.Option(help="--zenoh: playback speed factor")] = 1.0,
+    rate: Annotated[float, typer.Option(help="--zenoh: playback speed factor (+/− on the terminal change it)")] = 1.0,
+    pace: Annotated[Pace, typer.Option(help="--zenoh: space messages by recorded simulated time (sim) or by "
+                                            "recorded receive time (recv), over --rate")] = Pace.sim,
+    start_paused: Annotated[bool, typer.Option("--start-paused", help="--zenoh: wait for space on the terminal "
+                                                                       "(→ plays one message)")] = False,
+    clock: Annotated[bool, typer.Option("--clock", help="--zenoh: publish the position as simulated time on "
+                                                        "gs/<run>/coord/clock")] = False,
+    clock_hz: Annotated[float, typer.Option(help="--clock: messages per second")] = 40.0,
     loop: Annotated[bool, typer.Option(help="--zenoh: start over at the end, until interrupted")] = False,
-    start: StartOpt = None, end: EndOpt = None, keys: KeysOpt = None,
+    start: StartOpt = None, end: EndOpt = None, keys: KeysOpt = None, exclude: ExcludeOpt = None,
     listen: Annotated[str, typer.Option(help="--zenoh: endpoint to listen on")] = "tcp/127.0.0.1:7447",
     zenoh_connect: Annotated[str | None, typer.Option(help="--zenoh: connect here instead of listening")] = None,
     wait: Annotated[float, typer.Option(help="--zenoh: wait this long for subscribers, s")] = 5.0,
 ) -> None:
-    """Replay a recording into Rerun (batched, the live viewer's conversion) or back onto Zenoh in time."""
+    """Replay a recording into Rerun (batched, the live viewer's conversion) or back onto Zenoh like
+    `ros2 bag play` (on the terminal: space pause/resume, → step, +/− rate)."""
     from gridswarm.config.scenario import BusConfig
-    from gridswarm.coordinator.replay.play import describe, replay_to_rerun, replay_to_zenoh, window
+    from gridswarm.coordinator.replay.play import describe, replay_to_rerun, window
 
     try:
-        win = window(mcap, start, end, keys)
+        win = window(mcap, start, end, keys, exclude or ())
         if zenoh_:
+            from gridswarm.coordinator.replay.zenoh_play import Playback, replay_to_zenoh
+
+            playback = Playback(rate, pace.value, loop, start_paused, clock_hz if clock else None, wait)
             bus = BusConfig(rendezvous=zenoh_connect or listen)
             run = describe(mcap)
             typer.echo(f"watch with: gridswarm view --run {run.run_id} --family {run.family} "
                        f"--endpoint {zenoh_connect or listen}", err=True)
-            out = replay_to_zenoh(mcap, bus, "member" if zenoh_connect else "rendezvous", win, rate, loop, wait)
+            out = replay_to_zenoh(mcap, bus, "member" if zenoh_connect else "rendezvous", win, playback)
         else:
             out = replay_to_rerun(mcap, rerun_target(save, web, connect, spawn, grpc_port, web_port), win,
                                   then=_serve_until_interrupted if web else None)

@@ -1,21 +1,18 @@
-"""Replaying a recording: into Rerun with the live viewer's conversion (batched), or back onto Zenoh in time.
-
-The Zenoh replay follows rosbag2 ``play``: ``rate`` scales time, ``loop`` repeats, ``start``/``end`` are offsets
-in seconds from the first recorded message, ``keys`` keeps the keys a Zenoh key expression includes. Each
-message leaves at its recorded log (receive) time, scaled, in file (= receive) order, on a publisher with
-congestion control *block*, so a subscriber that keeps up gets every message in order. Rejected payloads are
-replayed too, verbatim on their key, as the bus carried them.
+"""Replaying a recording into Rerun with the live viewer's conversion (batched), and what every replay shares:
+the run a recording describes and the selection of messages (``start``/``end`` offsets in seconds from the first
+recorded message, ``keys`` and ``exclude`` Zenoh key expressions). Back onto Zenoh: `zenoh_play`.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from gridswarm.config.scenario import BusConfig
+import zenoh
+
 from gridswarm.coordinator.record.bulk import (
     EVERYTHING,
     TopicBatch,
@@ -26,7 +23,7 @@ from gridswarm.coordinator.record.bulk import (
     time_bounds,
 )
 from gridswarm.coordinator.record.columns import state_columns
-from gridswarm.coordinator.record.reader import REJECTED_SUFFIX, iter_messages, metadata
+from gridswarm.coordinator.record.reader import REJECTED_SUFFIX, metadata
 from gridswarm.coordinator.view.convert import Converter, agent_order, family_fields
 from gridswarm.errors import GridswarmError
 from gridswarm.names import family_of, split_key
@@ -58,13 +55,33 @@ def describe(path: str | Path) -> Described:
 
 
 def window(path: str | Path, start_s: float | None = None, end_s: float | None = None,
-           keys: str | None = None) -> Window:
-    """Offsets (s from the first recorded message) → log-time bounds."""
-    if start_s is None and end_s is None:
-        return Window(keys)
-    first, _ = time_bounds(path)
-    return Window(keys, None if start_s is None else first + round(start_s * 1e9),
-                  None if end_s is None else first + round(end_s * 1e9))
+           keys: str | None = None, exclude: Sequence[str] = ()) -> Window:
+    """Offsets (s from the first recorded message) → log-time bounds; refuses a selection that matches no key."""
+    for expr in [keys, *exclude]:
+        if expr is not None:
+            try:
+                zenoh.KeyExpr(expr)
+            except zenoh.ZError as exc:
+                raise GridswarmError(f"{expr!r} is no Zenoh key expression: {str(exc).split(' at /')[0]}") from None
+    win = Window(keys, exclude=tuple(exclude))
+    if start_s is not None or end_s is not None:
+        first, _ = time_bounds(path)
+        win = Window(keys, None if start_s is None else first + round(start_s * 1e9),
+                     None if end_s is None else first + round(end_s * 1e9), tuple(exclude))
+    selected_keys(path, win)
+    return win
+
+
+def selected_keys(path: str | Path, win: Window) -> list[str]:
+    """The keys a replay takes (rejected payloads' keys too); an error naming what the recording has if none."""
+    topics = channel_topics(path, rejected=True)
+    keys = sorted({t.removesuffix(REJECTED_SUFFIX) for t in topics if win.wants_topic(t)})
+    if not keys:
+        shown = sorted({t.removesuffix(REJECTED_SUFFIX) for t in topics})
+        asked = " ".join([*([f"--keys {win.keys}"] if win.keys else []), *(f"--exclude {x}" for x in win.exclude)])
+        raise GridswarmError(f"no key of the recording matches {asked or 'the selection'}; it has {len(shown)} "
+                             f"keys, e.g. {', '.join(shown[:3])}")
+    return keys
 
 
 def replay_to_rerun(path: str | Path, target: Target, win: Window = EVERYTHING, group: int = 200_000,
@@ -108,55 +125,3 @@ def convert(conv: Converter, batch: TopicBatch) -> None:
         conv.add_columns(batch.topic, cols.t_sim, cols.fields, batch.log_ns)
     else:
         conv.add(batch.topic, decode_all(batch), batch.log_ns.tolist())
-
-
-def replay_to_zenoh(path: str | Path, bus: BusConfig, role: str = "rendezvous", win: Window = EVERYTHING,
-                    rate: float = 1.0, loop: bool = False, wait_s: float = 5.0,
-                    stop: Callable[[], bool] = lambda: False) -> dict[str, Any]:
-    """Publish the recording on its own keys at ``rate`` × recorded speed; returns counts and timing.
-
-    Waits up to ``wait_s`` for every key to have a subscriber before the first message (a Zenoh put reaches
-    only subscribers already known, like a late rosbag2 subscriber).
-    """
-    import zenoh
-
-    from gridswarm.bus import open_session
-
-    if not rate > 0:
-        raise GridswarmError(f"--rate must be positive, got {rate}")
-    keys = sorted({t.removesuffix(REJECTED_SUFFIX) for t in channel_topics(path, rejected=True) if win.wants_topic(t)})
-    first = win.start_ns if win.start_ns is not None else time_bounds(path)[0]
-    sent, lateness, elapsed = 0, 0.0, 0.0
-    with open_session(bus, role) as session:  # type: ignore[arg-type]
-        pubs = {k: session.declare_publisher(k, congestion_control=zenoh.CongestionControl.BLOCK) for k in keys}
-        try:
-            deadline = time.monotonic() + wait_s
-            while time.monotonic() < deadline and not all(p.matching_status.matching for p in pubs.values()):
-                time.sleep(0.02)
-            while True:
-                t0 = time.monotonic()
-                t_first = t_last = None
-                for m in iter_messages(path):
-                    if stop():
-                        break
-                    key = m.topic.removesuffix(REJECTED_SUFFIX)
-                    if key not in pubs or not win.wants_time(m.log_time_ns):
-                        continue
-                    due = t0 + (m.log_time_ns - first) / 1e9 / rate
-                    wait = due - time.monotonic()
-                    if wait > 0:
-                        time.sleep(wait)
-                    else:
-                        lateness = max(lateness, -wait)
-                    pubs[key].put(m.raw)
-                    t_last = time.monotonic()
-                    t_first = t_first or t_last
-                    sent += 1
-                if t_first is not None and t_last is not None:
-                    elapsed += t_last - t_first
-                if not loop or stop():
-                    break
-        finally:
-            for p in pubs.values():
-                p.undeclare()
-    return {"sent": sent, "keys": len(keys), "rate": rate, "elapsed_s": elapsed, "max_late_s": lateness}
