@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import collections
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -181,7 +182,8 @@ def test_sigint_tears_the_network_down(tmp_path: Path) -> None:
     path.write_text(SCENARIO.format(duration=60.0))
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, __file__, str(path), str(out)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=Path(__file__).parent)
+                            stderr=subprocess.PIPE, text=True, cwd=Path(__file__).parent,
+                            env={**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])})  # tests/support.py
     log = out / "logs" / "coordinator.log"
     deadline = time.monotonic() + 60
     while not (log.exists() and "ready after" in log.read_text()):

@@ -206,37 +206,28 @@ def wheel_venv(wheel: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_wheel_contents(wheel: Path) -> None:
+    """Every module and scenario of every mapped folder is in the wheel, under its package's path: a module moved
+    or added anywhere below a folder cannot go missing (packages are found by find_packages, not listed)."""
     names = set(zipfile.ZipFile(wheel).namelist())
-    for required in (
-        "gridswarm/__init__.py",
-        "gridswarm/cli.py",
-        "gridswarm/agents/__init__.py",
-        "gridswarm/agents/kuramoto.py",
-        "gridswarm/coordinator/__init__.py",
-        "gridswarm/coordinator/launcher.py",
-        "gridswarm/hardware/__init__.py",
-        "gridswarm/scenarios/__init__.py",
-        "gridswarm/scenarios/demo.toml",
-        "gridswarm/scenarios/kuramoto.toml",
-    ):
-        assert required in names, f"{required} missing from {wheel.name}"
+    package_dirs = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-dir"]
+    required = []
+    for package, folder in package_dirs.items():
+        prefix = package.replace(".", "/")
+        suffixes = (".py", ".toml") if package == "gridswarm.scenarios" else (".py",)
+        for source in sorted((ROOT / folder).rglob("*")):
+            rel = source.relative_to(ROOT / folder)
+            if source.suffix in suffixes and not {"build", "__pycache__"} & set(rel.parts):
+                required.append(f"{prefix}/{rel.as_posix()}")
+    assert "gridswarm/coordinator/launch/launcher.py" in required and "gridswarm/scenarios/demo.toml" in required
+    for name in required:
+        assert name in names, f"{name} missing from {wheel.name}"
     top = {n.split("/", 1)[0] for n in names}
     dist_info = {t for t in top if t.endswith(".dist-info")}
     assert top - dist_info == {"gridswarm"}, f"top-level entries besides gridswarm/: {sorted(top - dist_info)}"
     assert len(dist_info) == 1
-    # Every source module of each mapped folder is shipped under its gridswarm.* name.
-    for folder, package in (
-        ("gridswarm", "gridswarm"),
-        ("agents", "gridswarm/agents"),
-        ("coordinator", "gridswarm/coordinator"),
-        ("hardware", "gridswarm/hardware"),
-        ("scenarios", "gridswarm/scenarios"),
-    ):
-        for module in (ROOT / folder).glob("*.py"):
-            assert f"{package}/{module.name}" in names, f"{folder}/{module.name} not shipped as {package}/"
     (info,) = dist_info
     entry_points = zipfile.ZipFile(wheel).read(f"{info}/entry_points.txt").decode()
-    assert re.search(r"^gridswarm\s*=\s*gridswarm\.cli:main\s*$", entry_points, re.MULTILINE), entry_points
+    assert re.search(r"^gridswarm\s*=\s*gridswarm\.coordinator\.cli:main\s*$", entry_points, re.MULTILINE), entry_points
 
 
 def test_wheel_imports_from_the_venv(wheel_venv: Path, tmp_path: Path) -> None:
@@ -250,7 +241,7 @@ def test_wheel_imports_from_the_venv(wheel_venv: Path, tmp_path: Path) -> None:
     package = Path(seen["modules"]["gridswarm"]).parent
     assert package.parent.name == "site-packages", package
     assert Path(seen["modules"]["gridswarm.agents.kuramoto"]) == package / "agents/kuramoto.py"
-    assert Path(seen["modules"]["gridswarm.coordinator.launch.launcher"]) == package / "coordinator/launcher.py"
+    assert Path(seen["modules"]["gridswarm.coordinator.launch.launcher"]) == package / "coordinator/launch/launcher.py"
     assert Path(seen["scenario"]) == package / "scenarios/kuramoto.toml"
     for name, where in seen["top_level"].items():
         assert where is None or not _inside(where, wheel_venv), (
@@ -318,7 +309,7 @@ def test_editable_imports_from_the_source_tree(editable_venv: Path, tmp_path: Pa
     modules = {name: Path(file).resolve() for name, file in seen["modules"].items()}
     assert modules["gridswarm"] == ROOT / "gridswarm/__init__.py"
     assert modules["gridswarm.agents.kuramoto"] == ROOT / "agents/kuramoto.py"
-    assert modules["gridswarm.coordinator.launch.launcher"] == ROOT / "coordinator/launcher.py"
+    assert modules["gridswarm.coordinator.launch.launcher"] == ROOT / "coordinator/launch/launcher.py"
     assert modules["gridswarm.hardware"] == ROOT / "hardware/__init__.py"
     assert modules["gridswarm.scenarios"] == ROOT / "scenarios/__init__.py"
     assert Path(seen["scenario"]).resolve() == ROOT / "scenarios/kuramoto.toml"
