@@ -1,6 +1,6 @@
 """Device families: the contract every model plugs into, and how the runners find them.
 
-A family is metadata around pure, vectorized functions (STYLE.md §1). It builds a `Population` from a scenario
+A family is metadata around pure, vectorized functions (docs/style.md §1). It builds a `Population` from a scenario
 (ids, parameters, initial state, who listens to whom on each channel) and steps n rows at once. The in-process
 engine calls `step` with all N rows, an agent process with its own row (a shard host with its few rows) — the
 same function, so the runners agree to the last bit.

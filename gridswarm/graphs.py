@@ -1,4 +1,4 @@
-"""Communication graphs, built apart from dynamics (STYLE.md §3)."""
+"""Communication graphs, built apart from dynamics (docs/style.md §3)."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The one place that owns names: Zenoh key expressions and Rerun entity paths.
 
-Keys follow DESIGN.md §2: ``gs/<run>/<family>/<id>/<channel>``; liveliness ``gs/<run>/alive/<family>/<id>``.
+Keys follow docs/architecture.md §2: ``gs/<run>/<family>/<id>/<channel>``; liveliness ``gs/<run>/alive/<family>/<id>``.
 An agent id is ``<family>/<index>`` (``tcl/17``), so a key is ``gs/<run>/<agent id>/<channel>``.
 """
 

@@ -1,6 +1,6 @@
 """The wire: msgpack envelopes, their message types, and validation that counts instead of raising.
 
-Envelope (DESIGN.md §2): ``v`` schema version, ``type``, ``src`` agent id, ``seq``, ``t_sim`` (s of simulated
+Envelope (docs/architecture.md §2): ``v`` schema version, ``type``, ``src`` agent id, ``seq``, ``t_sim`` (s of simulated
 time), ``t_pub`` (wall publish time, integer ns), ``body``. A body is a map whose fields a `MessageType`
 declares; the same declaration yields the JSON schema the recorder stores in MCAP.
 """

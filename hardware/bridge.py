@@ -1,4 +1,4 @@
-"""The Arduino bridge: the board's four LEDs as four TCL agents of a swarm (DESIGN.md §1, ``arduino/1``).
+"""The Arduino bridge: the board's four LEDs as four TCL agents of a swarm (docs/architecture.md §1, ``arduino/1``).
 
 Each LED is an agent of the scenario's TCL family with its own id (``tcl/1`` … by default), key
 ``gs/<run>/tcl/<id>/state``, liveliness token and message type (the family's ``tcl.state``), so the coordinator,

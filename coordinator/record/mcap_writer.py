@@ -1,4 +1,4 @@
-"""The MCAP recorder: every message heard on the bus, as received, in one indexed file (DESIGN.md §2).
+"""The MCAP recorder: every message heard on the bus, as received, in one indexed file (docs/architecture.md §2).
 
 It mirrors mcap's writer lifecycle — start, add, finish — as a context manager. The layout it writes is the one
 `gridswarm.coordinator.record.reader` reads: one channel per key, msgpack messages, a jsonschema schema per message

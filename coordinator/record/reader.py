@@ -1,6 +1,6 @@
 """Reading recordings back: messages, per-agent trajectories, run metadata and attachments.
 
-This module owns the file layout `McapRecorder` writes (DESIGN.md §2): one channel per key with
+This module owns the file layout `McapRecorder` writes (docs/architecture.md §2): one channel per key with
 ``message_encoding = "msgpack"`` and a ``jsonschema`` schema per message type; payloads that failed
 `gridswarm.wire.decode` sit verbatim on ``<key>#rejected`` channels (no schema, ``application/octet-stream``).
 

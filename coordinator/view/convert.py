@@ -1,4 +1,4 @@
-"""Messages → Rerun-ready columns: the one conversion the live viewer and every replay share (DESIGN.md §2).
+"""Messages → Rerun-ready columns: the one conversion the live viewer and every replay share (docs/architecture.md §2).
 
 Rerun cannot decode msgpack, so this module turns envelopes into plain numpy columns; `rerun_sink` (the only
 module that calls ``rr.``) sends them. Input is a batch of decoded envelopes heard on one key, with their wall

@@ -1,4 +1,4 @@
-"""The one module that calls Rerun (STYLE.md §7): sinks, sending converted batches, blueprints, reading .rrd back.
+"""The one module that calls Rerun (docs/style.md §7): sinks, sending converted batches, blueprints, reading .rrd back.
 
 `rerun_convert` turns messages into numpy columns; `Sink.send` logs them. Scalars and phase-circle frames go
 out with ``send_columns`` (one call per entity per batch, whatever the number of rows); the rare rest (graph,

@@ -111,7 +111,7 @@ def test_netem_is_applied_or_the_container_refuses_to_start() -> None:
                        netns=True)
     if proc.returncode == 0:  # a kernel with sch_netem: the command ran behind the impairment
         assert "netem" in proc.stdout and "delay 20ms" in proc.stdout
-    else:  # this kernel has no netem (DESIGN.md §5): no unimpaired run pretending to be impaired
+    else:  # this kernel has no netem (docs/architecture.md §5): no unimpaired run pretending to be impaired
         assert proc.returncode == 3 and "cannot apply netem" in proc.stderr, proc.stderr
         assert proc.stdout == ""
 

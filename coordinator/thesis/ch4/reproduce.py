@@ -1,7 +1,7 @@
 """`gridswarm reproduce ch4`: every number of thesis chapter 4 beside ours, figures like 4.3–4.9, and the
 validation of the network-case importer against ANDES.
 
-Readings (DESIGN.md §3): ``contrarian_gain`` 1 (literal 4.18) or 2; the r2 sweep's ω_1..3 either 7 rad/s
+Readings (docs/architecture.md §6): ``contrarian_gain`` 1 (literal 4.18) or 2; the r2 sweep's ω_1..3 either 7 rad/s
 (``homogeneous``) or Table 4.2 Case 1 (``literal``); the importer's lossy (Kuramoto–Sakaguchi) or lossless
 (thesis) coupling. ``quick`` shortens runs and sweeps (the numbers move a little; the story does not).
 """
