@@ -221,8 +221,9 @@ class Coordinator:
 
     def _abort_unless_reported(self, who: str) -> None:
         with self._cond:
-            if who not in self.statuses and self.running:
-                self._abort = f"{who} lost at step {self.lost[who]['step']}"
+            gone = self.lost.get(who)  # None: its report came, or its token came back (`_on_join`)
+            if gone is not None and self.running:
+                self._abort = f"{who} lost at step {gone['step']}"
                 self._cond.notify_all()
 
     def _check_abort(self) -> None:
