@@ -1,0 +1,39 @@
+"""The run's summary (``summary.json``): what the scenario asked for, how the run ended, every agent's closing
+report, the lost, the outages and the restarts, and the coordinator's own counts. A pure function of what the
+coordinator's parts hold at the end."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from gridswarm.config.scenario import Scenario
+
+
+def run_summary(scenario: Scenario, exchange: str, state: str, reason: str, *, agents: Sequence[str],
+                reports: Mapping[str, Mapping[str, Any]], lost: Mapping[str, Mapping[str, int]],
+                outages: Sequence[Mapping[str, Any]], restarts: Sequence[Mapping[str, Any]], ticks: int,
+                published: int, dropped: Mapping[str, int], wall_s: float) -> dict[str, Any]:
+    """``reports``: agent → its closing report; ``lost``: participant → {"detected_ns", "step"}; ``outages``
+    and ``restarts`` as `Losses` and `Restarts` keep them; ``ticks``: lockstep steps passed; ``published``: the
+    coordinator's messages; ``dropped``: its rejected input by reason; ``wall_s``: from the start to the end."""
+    rows = []
+    for a in agents:
+        st = reports.get(a, {})
+        rows.append({
+            "id": a, "pid": st.get("pid"), "host": st.get("host"),
+            "state": st.get("state", "lost" if a in lost else "missing"),
+            "published": st.get("published", 0), "received": st.get("received", 0),
+            "dropped": st.get("dropped", {}), "overruns": st.get("overruns", 0), "steps": st.get("steps", 0),
+        })
+    run = scenario.run
+    return {
+        "run_id": run.name, "mode": scenario.mode, "exchange": exchange, "state": state, "reason": reason,
+        "scenario": scenario.source, "family": run.family, "seed": run.seed, "dt": run.dt,
+        "steps": run.steps, "sim_time_s": run.steps * run.dt, "duration_s": round(wall_s, 4),
+        "agents": rows,
+        "lost": [{"id": a, **v} for a, v in sorted(lost.items())],
+        "outages": sorted(outages, key=lambda o: o["back_ns"]),  # the loss policy's and the restarts', in time
+        "restarts": list(restarts),
+        "coordinator": {"ticks": ticks, "published": published, "dropped": dict(dropped)},
+    }
