@@ -15,13 +15,14 @@ On the state board the tick brings every input with it, so the step runs in the 
 
 from __future__ import annotations
 
+import itertools
 import os
 import socket
 import sys
 import threading
 import time
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
@@ -38,7 +39,7 @@ from gridswarm.participants import Membership, expected_participants
 from gridswarm.plan import ProcessPlan
 from gridswarm.runtime.clock import ABORT, LockstepClock, RealtimeClock, Tick
 from gridswarm.runtime.neighbours import NeighbourTable
-from gridswarm.runtime.resume import AgentRestart
+from gridswarm.runtime.resume import Inputs, Resume, parse_resume
 from gridswarm.runtime.tickstep import TickStepper
 from gridswarm.security.auth import authentic, credentials_of, mac_of, transport_login
 from gridswarm.state_board import BoardInbox, exchange_of, tick_max_bytes
@@ -96,7 +97,9 @@ class Agent:
             self.clock = LockstepClock(scenario.run.steps, scenario.timing.step_timeout_s)
             if self.exchange == "board":
                 self.stepper = TickStepper(self.clock, self._advance_now, COORDINATOR)
-        self.restart = AgentRestart(self)  # faults.on_agent_lost = "restart": checkpoints; a respawned one resumes
+        # faults.on_agent_lost = "restart": checkpoints out; a respawned process is resumed (gridswarm.runtime.resume)
+        self.restartable = scenario.faults.on_agent_lost == "restart"
+        self.resumed: Resume | None = None
 
     # -- declare / undeclare -----------------------------------------------------------------------------
     def __enter__(self) -> Agent:
@@ -122,8 +125,11 @@ class Agent:
         self.pubs = {(a, ch): s.declare_publisher(key(run, a, ch), congestion_control=block if ch == "status"
                                                   else congestion)
                      for a in self.ids for ch in channels}
+        if self.restartable:  # the process's checkpoints go out on its first agent's key
+            checkpoint = key(run, self.ids[0], "checkpoint")
+            self.pubs[(self.ids[0], "checkpoint")] = s.declare_publisher(checkpoint, congestion_control=congestion)
+            self._declared.append(s.declare_subscriber(coord_key(run, "resume"), self._on_resume))
         self._declared += list(self.pubs.values())
-        self._declared += self.restart.declare(s)
         self.membership = Membership(s, run, self.ids, expected_participants(self.scenario),
                                      on_leave=self._on_leave)
         return self
@@ -192,6 +198,28 @@ class Agent:
         if who == COORDINATOR:  # nobody is left to acknowledge a report
             self._run_over.set()
 
+    def _on_resume(self, sample: zenoh.Sample) -> None:
+        body = self._coord(sample, messages.RESUME.name)
+        if body is None or body["ids"] != self.ids or self._run_info is not None:
+            return  # another process's, or this one runs already (a frozen one that came back)
+        fields = [f"{ch}.{f}" for ch, table in self.tables.items() for f in table.fields]
+        try:
+            resume = parse_resume(body, state_shape=self.x.shape, n_agents=self.pop.n, fields=fields,
+                                  steps=self.scenario.run.steps, lockstep=self.scenario.mode == "lockstep")
+        except Rejected as exc:
+            self.drops.count(COORDINATOR, exc.reason, exc.detail)
+            return
+        self.resume(resume)
+
+    def resume(self, resume: Resume) -> None:
+        """Take the run up where a lost predecessor process left it, instead of from its announcement."""
+        self.x = resume.x.copy()
+        self.resumed = resume
+        if self.scenario.mode == "lockstep":
+            self.clock = resume.lockstep_clock(self.scenario.run.steps, self.scenario.timing.step_timeout_s)
+        self._run_info = resume.run
+        self._run_event.set()
+
     # -- the loop ----------------------------------------------------------------------------------------
     def _put(self, agent: str, channel: str, type_: str, seq: int, t_sim: float, body: dict[str, Any]) -> None:
         pub = self.pubs[(agent, channel)]
@@ -215,9 +243,11 @@ class Agent:
             self.clock.set_refs(refs_at(self.scenario, 0.0))
         return self._run_info
 
-    def _inputs(self, k: int, wait_s: float) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, np.ndarray]]:
-        if (resumed := self.restart.inputs(k)) is not None:  # a respawned process's first steps
-            return resumed
+    def _inputs(self, k: int, wait_s: float) -> Inputs:
+        if self.resumed is not None:  # a respawned process's first steps take the values its resume brought
+            carried = self.resumed.inputs(k, self.tables, self.rows, lambda: self.family.fields(self.x, self.p))
+            if carried is not None:
+                return carried
         u, mask = {}, {}
         lockstep = isinstance(self.clock, LockstepClock)
         for ch, table in self.tables.items():
@@ -250,7 +280,9 @@ class Agent:
             self.x = self.family.step(self.x, u, mask, tick.refs, self.p, (k - 1) * dt, dt)
             if not np.all(np.isfinite(self.x)):
                 raise GridswarmError(f"{', '.join(self.ids)}: state became non-finite at step {k}")
-        self.restart.checkpoint(k)
+        if self.restartable and k % self.scenario.faults.checkpoint_every == 0:  # before the states of step k
+            self._put(self.ids[0], "checkpoint", messages.CHECKPOINT.name, k, k * dt,
+                      {"ids": self.ids, "x": self.x.ravel().tolist()})
         self._publish_state(k, k * dt)
         if k and k % LINKS_EVERY == 0:
             self._publish_links(k, k * dt)
@@ -267,12 +299,24 @@ class Agent:
     def loop(self) -> None:
         clock = self.clock
         assert clock is not None, "wait_for_run() first"
-        if self.stepper is not None and self.restart.k is None and clock is self.stepper.clock:
+        if self.stepper is not None and self.resumed is None and clock is self.stepper.clock:
             self.stepper.run()
             return
-        for tick in self.restart.ticks(clock):  # the mesh, real time, a resumed process
+        for tick in self._ticks(clock):  # the mesh, real time, a resumed process
             self._advance(tick, self.scenario.timing.step_timeout_s)
             clock.done()
+
+    def _ticks(self, clock: LockstepClock | RealtimeClock) -> Iterable[Tick]:
+        """The clock's ticks from this process's first step on (all of them unless it resumed)."""
+        resumed = self.resumed
+        if resumed is None:
+            return clock
+        if isinstance(clock, RealtimeClock):
+            clock.set_refs(resumed.refs)  # not the run's initial ones: the timeline may have moved on
+        if resumed.first > resumed.k:  # the checkpoint holds step k itself
+            self._publish_state(resumed.k, resumed.k * self.scenario.run.dt)
+            self.steps_done = resumed.k
+        return itertools.dropwhile(lambda t: t.k < resumed.first, clock)
 
     def run_to_end(self) -> list[dict[str, Any]]:
         """Join, wait for the run, step it, and report — "failed" too, before re-raising what stopped it."""

@@ -1,10 +1,12 @@
-"""An agent process's part of ``faults.on_agent_lost = "restart"`` (see `gridswarm.coordinator.utility.restarts`).
+"""A respawned process's resume (``faults.on_agent_lost = "restart"``; the coordinator's side is
+`gridswarm.coordinator.utility.restarts`).
 
 Every process checkpoints its full state rows every ``faults.checkpoint_every`` steps, before its states of the
 step, so a checkpoint that reached the coordinator is never older than the states that did. A respawned process
 does not know it is one: it joins like any other, and the coordinator's `coord.resume` — instead of the run
-announcement, which went out long ago — tells it where it is. It then takes its state from the checkpoint and
-its first inputs from the board values the resume carries, and steps on from the resumed step:
+announcement, which went out long ago — tells it where it is. `parse_resume` turns that message into a `Resume`
+(or rejects it); the agent then takes its state from the checkpoint and its first inputs from the values the
+resume carries, and steps on from the resumed step k:
 
 * checkpoint of step k−1: it computes step k as it would have;
 * checkpoint of step k (it was lost between its checkpoint and its states): it publishes that state as step k;
@@ -19,137 +21,118 @@ subscribers on different threads, so the coordinator's repeated tick k may well 
 
 from __future__ import annotations
 
-import itertools
-from collections.abc import Iterable
-from typing import TYPE_CHECKING, Any
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
-import zenoh
 
 from gridswarm import messages
-from gridswarm.names import COORDINATOR, coord_key, key
-from gridswarm.runtime.clock import LockstepClock, RealtimeClock, Tick
+from gridswarm.runtime.clock import LockstepClock, Tick
 from gridswarm.wire import Drop, Rejected
 
-if TYPE_CHECKING:
-    from gridswarm.runtime.agent import Agent
-
-Inputs = tuple[dict[str, dict[str, np.ndarray]], dict[str, np.ndarray]]
+Inputs = tuple[dict[str, dict[str, np.ndarray]], dict[str, np.ndarray]]  # (u, mask), as a step takes them
+Published = Mapping[str, Mapping[str, np.ndarray]]  # channel → field → the process's own (rows,) values
 
 
-class AgentRestart:
-    """Checkpoints out and the resume in, for the agents of one process; inert unless the policy is restart."""
+class Listening(Protocol):
+    """What the inputs of one channel need of its neighbour table: the coupled fields and who listens to whom."""
 
-    def __init__(self, agent: Agent) -> None:
-        self.agent = agent
-        faults = agent.scenario.faults
-        self.active = faults.on_agent_lost == "restart"
-        self.every = faults.checkpoint_every
-        self.k: int | None = None  # the step this process resumed at (None: it started with the run)
-        self.since = 0
-        self.first = 0  # the first step it computes
-        self.refs: dict[str, float] = {}  # the references in force at the resumed step
-        self._boards: dict[int, tuple[dict[str, np.ndarray], bool]] = {}  # step → ("ch.f" → (N,) values, own?)
-        self._heard = np.zeros(len(agent.pop.ids), dtype=bool)
+    fields: list[str]
+    listens: np.ndarray  # (rows, N) bool
 
-    def declare(self, session: zenoh.Session) -> list[Any]:
-        """The checkpoint publisher (on the process's first agent's key) and the resume subscriber."""
-        if not self.active:
-            return []
-        a = self.agent
-        block = zenoh.CongestionControl.BLOCK if a.scenario.mode == "lockstep" else None
-        pub = session.declare_publisher(key(a.run, a.ids[0], "checkpoint"), congestion_control=block)
-        a.pubs[(a.ids[0], "checkpoint")] = pub
-        return [pub, session.declare_subscriber(coord_key(a.run, "resume"), self._on_resume)]
 
-    def checkpoint(self, k: int) -> None:
-        """Call before publishing the states of step k."""
-        if self.active and k % self.every == 0:
-            a = self.agent
-            body = {"ids": a.ids, "x": a.x.ravel().tolist()}
-            a._put(a.ids[0], "checkpoint", messages.CHECKPOINT.name, k, k * a.scenario.run.dt, body)
+@dataclass(frozen=True, eq=False)
+class StepValues:
+    """Every carried agent's coupled fields at one step: ``"channel.field"`` → (N,) values, zero outside the
+    carried columns. ``own``: the process's own columns come from its state (the coordinator holds its lost
+    predecessor's)."""
 
-    def _on_resume(self, sample: zenoh.Sample) -> None:
-        a = self.agent
-        body = a._coord(sample, messages.RESUME.name)
-        if body is None or body["ids"] != a.ids or a._run_info is not None:
-            return  # another process's, or this one runs already (a frozen one that came back)
-        try:
-            messages.RUN.check(body["run"])
-            boards = self._unpack(body)
-        except Rejected as exc:
-            a.drops.count(COORDINATOR, exc.reason, exc.detail)
-            return
-        a.x = np.asarray(body["x"], dtype=np.float64).reshape(a.x.shape)
-        self.k, self.since, self.refs = body["k"], body["since"], body["refs"]
-        self._boards = boards
-        self.first = self.k + 1 if self.since >= self.k else self.k
-        if a.scenario.mode == "lockstep":
-            clock = LockstepClock(a.scenario.run.steps, a.scenario.timing.step_timeout_s)
-            for j in range(self.first):
-                clock.push(Tick(j))
-            if self.first == self.k:
-                clock.push(Tick(self.k, self.refs))  # the repeated tick k is then a duplicate, wherever it lands
-            a.clock = clock
-        a._run_info = body["run"]
-        a._run_event.set()
+    values: Mapping[str, np.ndarray]
+    own: bool
 
-    def _unpack(self, body: dict[str, Any]) -> dict[int, tuple[dict[str, np.ndarray], bool]]:
-        """Board blocks → per step the (N,) values of each coupled field, zero outside ``cols``."""
-        a = self.agent
-        if len(body["x"]) != a.x.size:
-            raise Rejected(Drop.BODY, f"resume x has {len(body['x'])} values, the process's state {a.x.size}")
-        n_all, cols, names, k = len(a.pop.ids), body["cols"], body["fields"], body["k"]
-        if any(j >= n_all for j in cols):
-            raise Rejected(Drop.RANGE, "resume column outside the population")
-        if names != [f"{ch}.{f}" for ch, table in a.tables.items() for f in table.fields]:
-            raise Rejected(Drop.BODY, f"resume fields {names} are not this family's coupled fields")
-        out = {}
-        for name, step, own in (("prev", k - 1, False), ("now", k if a.scenario.mode == "lockstep" else k - 1, True)):
-            flat = body.get(name)
-            if flat is None:
-                continue
-            if len(flat) != len(names) * len(cols):
-                raise Rejected(Drop.BODY, f"resume {name}: {len(flat)} values for {len(names)} × {len(cols)}")
-            values = {}
-            for i, f in enumerate(names):
-                values[f] = np.zeros(n_all)
-                values[f][cols] = flat[i * len(cols) : (i + 1) * len(cols)]
-            out[step] = (values, own)
-        self._heard[cols] = True
-        return out
 
-    def ticks(self, clock: Iterable[Tick]) -> Iterable[Tick]:
-        """The clock's ticks from this process's first step on (all of them unless it resumed)."""
-        if self.k is None:
-            return clock
-        a = self.agent
-        if isinstance(clock, RealtimeClock):
-            clock.set_refs(self.refs)  # not the run's initial ones: the timeline may have moved on
-        if self.first > self.k:  # the checkpoint holds step k itself
-            a._publish_state(self.k, self.k * a.scenario.run.dt)
-            a.steps_done = self.k
-        return itertools.dropwhile(lambda t: t.k < self.first, clock)
+@dataclass(frozen=True, eq=False)
+class Resume:
+    ids: tuple[str, ...]
+    k: int  # the next step the process publishes (lockstep: the step the barrier waits for)
+    since: int  # the step of the checkpoint
+    x: np.ndarray  # the checkpointed state rows, in the process's shape
+    refs: dict[str, float]  # the references in force at step k (lockstep: tick k's)
+    run: dict[str, Any]  # the run announcement the process missed
+    heard: np.ndarray  # (N,) bool: the columns the values carry (the process's in-neighbours)
+    values_by_step: Mapping[int, StepValues]  # the inputs the resume brings, by the step they are of
 
-    def inputs(self, k: int) -> Inputs | None:
-        """The resume's board values as the inputs of step k, when it carries those of step k−1 (else None).
-        ``own``: the process's own columns come from its state now (the board has its lost predecessor's)."""
-        entry = self._boards.pop(k - 1, None)
-        if entry is None:
+    @property
+    def first(self) -> int:
+        """The first step the process computes: k, or k + 1 when the checkpoint is of step k itself."""
+        return self.k + 1 if self.since >= self.k else self.k
+
+    def lockstep_clock(self, steps: int, timeout_s: float) -> LockstepClock:
+        """A lockstep clock already past the steps before `first` (placeholder ticks, never computed) and, when
+        the process computes step k, holding tick k itself — the repeated tick k is then a duplicate, wherever it
+        lands."""
+        clock = LockstepClock(steps, timeout_s)
+        for j in range(self.first):
+            clock.push(Tick(j))
+        if self.first == self.k:
+            clock.push(Tick(self.k, self.refs))
+        return clock
+
+    def inputs(self, k: int, tables: Mapping[str, Listening], rows: Sequence[int],
+               own: Callable[[], Published]) -> Inputs | None:
+        """The inputs of step k, when the resume carries the values of step k−1 (else None). ``rows``: the
+        process's columns; ``own()``: its own published fields now."""
+        step = self.values_by_step.get(k - 1)
+        if step is None:
             return None
-        values, own = entry
-        a = self.agent
-        heard = self._heard.copy()
-        mine = a.family.fields(a.x, a.p) if own else {}
-        u, mask = {}, {}
-        for ch, table in a.tables.items():
+        heard = self.heard.copy()
+        mine = own() if step.own else {}
+        u: dict[str, dict[str, np.ndarray]] = {}
+        mask: dict[str, np.ndarray] = {}
+        for ch, table in tables.items():
             u[ch] = {}
             for f in table.fields:
-                row = values[f"{ch}.{f}"].copy()
-                if own:
-                    row[a.rows] = mine[ch][f]
+                row = step.values[f"{ch}.{f}"].copy()
+                if step.own:
+                    row[rows] = mine[ch][f]
                 u[ch][f] = row[None, :]
-            if own:
-                heard[a.rows] = True
+            if step.own:
+                heard[rows] = True
             mask[ch] = table.listens & heard[None, :]
         return u, mask
+
+
+def parse_resume(body: dict[str, Any], *, state_shape: tuple[int, ...], n_agents: int, fields: Sequence[str],
+                 steps: int, lockstep: bool) -> Resume:
+    """A `coord.resume` body (its type already checked) for a process whose state has ``state_shape``, in a run of
+    ``n_agents`` and ``steps`` steps whose coupled fields are ``fields`` (``"channel.field"``); raises `Rejected`
+    for a body that does not fit."""
+    messages.RUN.check(body["run"])
+    size = math.prod(state_shape)
+    if len(body["x"]) != size:
+        raise Rejected(Drop.BODY, f"resume x has {len(body['x'])} values, the process's state {size}")
+    k, since, cols, names = body["k"], body["since"], body["cols"], body["fields"]
+    if k > steps + 1 or since > k:
+        raise Rejected(Drop.RANGE, f"resume at step {k} from a checkpoint of step {since} in a run of {steps}")
+    if any(j >= n_agents for j in cols):
+        raise Rejected(Drop.RANGE, "resume column outside the population")
+    if names != list(fields):
+        raise Rejected(Drop.BODY, f"resume fields {names} are not this family's coupled fields")
+    heard = np.zeros(n_agents, dtype=bool)
+    heard[cols] = True
+    by_step = {}
+    for name, step, own in (("prev", k - 1, False), ("now", k if lockstep else k - 1, True)):
+        flat = body.get(name)
+        if flat is None:
+            continue
+        if len(flat) != len(names) * len(cols):
+            raise Rejected(Drop.BODY, f"resume {name}: {len(flat)} values for {len(names)} × {len(cols)}")
+        values = {}
+        for i, f in enumerate(names):
+            values[f] = np.zeros(n_agents)
+            values[f][cols] = flat[i * len(cols) : (i + 1) * len(cols)]
+        by_step[step] = StepValues(values, own)
+    return Resume(tuple(body["ids"]), k, since, np.asarray(body["x"], dtype=np.float64).reshape(state_shape),
+                  dict(body["refs"]), body["run"], heard, by_step)
