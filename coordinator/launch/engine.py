@@ -57,8 +57,8 @@ def simulate(
     for k in range(1, steps + 1):
         refs = step_refs(scenario, k)
         if utility is not None:
-            board = {ch: {f: v.astype(float) for f, v in fields.items()} for ch, fields in published.items()}
-            refs = utility.refs(k, (k - 1) * dt, board, refs)
+            latest = {ch: {f: v.astype(float) for f, v in fields.items()} for ch, fields in published.items()}
+            refs = utility.refs(k, (k - 1) * dt, latest, refs)
         if exchanges:
             u, mask = {}, {}
             for ch, ex in exchanges.items():

@@ -1,6 +1,6 @@
 """The Arduino bridge inside swarm runs: `gridswarm bridge arduino` with the coordinator and the recorder as
-separate processes (the launcher cannot yet leave agents to a bridge, so the tests spawn the three through
-`launcher.Swarm`).
+separate processes, spawned through `launcher.Swarm` so each test controls the bridge's serial side (a full
+``gridswarm run`` with ``[[launch.bridges]]`` is tests/hardware/test_bridge_shards.py).
 
 1. The real firmware in simavr, started by the bridge (``--simavr``): the MCAP holds the four board agents'
    ``tcl.state`` messages; their switching states agree with the simulated pins at the board's own clock; the
