@@ -5,20 +5,26 @@
 Each agent integrates its own phase over one step by classical RK4 with its neighbours' phases held at the
 values of the previous step (zero-order hold, as a sampled networked controller sees them). The engine does
 the same for all N rows at once, so engine and lockstep runs agree exactly.
+
+Metrics (`KuramotoFamily.metrics`): the order parameter R = |mean_j e^{iφ_j}| ∈ [0, 1] at the last sample
+(``R_final``) and averaged over the last tenth of the run (``R_last_tenth``).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import ClassVar, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from gridswarm.family import Array, Inputs, Population, Published
+from gridswarm.agents.integrate import rk4
+from gridswarm.family import Array, Family, Inputs, Population, Published, Settings
 from gridswarm.graphs import adjacency
 from gridswarm.names import agent_id
+from gridswarm.series import Series
 from gridswarm.wire import Field as WireField
 from gridswarm.wire import MessageType, register
 
@@ -60,23 +66,26 @@ def derivative(phi: Array, u_phase: Array, weight: Array, omega: Array, k_over_n
 
 def rk4_step(phi: Array, u_phase: Array, weight: Array, omega: Array, k_over_n: float, dt: float) -> Array:
     """One RK4 step of own phase with neighbour phases held; result wrapped to [0, 2π)."""
-    k1 = derivative(phi, u_phase, weight, omega, k_over_n)
-    k2 = derivative(phi + 0.5 * dt * k1, u_phase, weight, omega, k_over_n)
-    k3 = derivative(phi + 0.5 * dt * k2, u_phase, weight, omega, k_over_n)
-    k4 = derivative(phi + dt * k3, u_phase, weight, omega, k_over_n)
-    return np.mod(phi + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4), TWO_PI)
+    return np.mod(rk4(lambda y, _s: derivative(y, u_phase, weight, omega, k_over_n), phi, dt), TWO_PI)
 
 
-def order_parameter(phi: Array) -> float:
-    """R = |mean e^{iφ}| ∈ [0, 1]; 1 is full synchrony."""
-    return float(np.abs(np.exp(1j * phi).mean()))
+def order_parameter(phi: Array) -> Array:
+    """R = |mean e^{iφ}| over the last axis, ∈ [0, 1]; 1 is full synchrony."""
+    return np.abs(np.exp(1j * np.asarray(phi)).mean(axis=-1))
 
 
-class KuramotoFamily:
+@dataclass(frozen=True, eq=False)
+class KuramotoSettings(Settings):
+    coupling: float  # K, rad/s, unless the reference 'K' overrides it during a run
+
+
+class KuramotoFamily(Family[KuramotoSettings]):
     name: ClassVar[str] = "kuramoto"
     channels: ClassVar[Mapping[str, MessageType]] = {"state": STATE}
     coupled: ClassVar[Mapping[str, tuple[str, ...]]] = {"state": ("phase",)}
     Params: ClassVar[type[BaseModel]] = KuramotoParams
+    metric_names: ClassVar[tuple[str, ...]] = ("R_final", "R_last_tenth")
+    default_metric: ClassVar[str | None] = "R_final"
 
     def population(self, scenario) -> Population:
         params = KuramotoParams.model_validate(scenario.family_params())
@@ -89,36 +98,26 @@ class KuramotoFamily:
             params={
                 "omega": omega,
                 "weight": listens.astype(float),
-                "coupling": np.full(params.n, params.coupling),
             },
             x0=phase0,
             listens={"state": listens},
+            settings=KuramotoSettings(coupling=params.coupling),
         )
 
     def step(
         self, x: Array, u: Inputs, mask: Mapping[str, Array], refs: Mapping[str, float], p: Mapping[str, Array],
-        t: float, dt: float,
+        settings: KuramotoSettings, t: float, dt: float,
     ) -> Array:
         n_total = p["weight"].shape[1]
-        k = refs.get("K", float(p["coupling"][0]))
+        k = refs.get("K", settings.coupling)
         return rk4_step(x, u["state"]["phase"], p["weight"] * mask["state"], p["omega"], k / n_total, dt)
 
     def fields(self, x: Array, p: Mapping[str, Array]) -> Published:
         return {"state": {"phase": x, "omega": p["omega"]}}
 
-    default_metric: ClassVar[str] = "R_final"
-
-    def utility(self, scenario, population: Population) -> None:
-        return None  # the coordinator only relays K from the timeline
-
-    def metrics(self, scenario, mcap) -> dict[str, float]:
-        """From the recording: order parameter at the end and averaged over the last tenth of the run."""
-        from gridswarm.coordinator.record.reader import trajectories
-
-        tr = trajectories(mcap, STATE.name, "phase")
-        phases = np.stack([tr[a].value for a in sorted(tr)], axis=1)
-        r = np.abs(np.exp(1j * phases).mean(axis=1))
-        return {"R_final": float(r[-1]), "R_last_tenth": float(r[-max(1, len(r) // 10) :].mean())}
+    def metrics(self, series: Series, population: Population) -> dict[str, float]:
+        r = order_parameter(series("state", "phase"))
+        return {"R_final": float(r[-1]), "R_last_tenth": float(r[series.tail()].mean())}
 
 
 FAMILY = KuramotoFamily()

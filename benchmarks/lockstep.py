@@ -62,7 +62,7 @@ class Workload:
     def of(cls, n: int, steps: int, overrides: list[str]) -> tuple[Workload, Scenario]:
         scenario = load_scenario(SCENARIO, overrides)
         pop = family("kuramoto").population(scenario)
-        k0 = float(pop.params["coupling"][0])
+        k0 = pop.settings.coupling
         coupling = [step_refs(scenario, k).get("K", k0) for k in range(steps + 1)]
         return cls(n, steps, scenario.run.dt, pop.params["omega"], pop.x0, pop.params["weight"], coupling), scenario
 

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from _common import HERE, machine, table
 
-from gridswarm.agents.tcl.params import PHASE, S, T
+from gridswarm.agents.tcl.params import PHASE, S, T, TclSettings
 from gridswarm.config.scenario import load_scenario
 from gridswarm.coordinator.launch.engine import simulate
 from gridswarm.coordinator.launch.launcher import launch, resolve
@@ -36,17 +36,19 @@ SCENARIO = HERE.parent / "scenarios" / "ch3_scale.toml"
 ZENOH_GOAL, ENGINE_GOAL_S = 100.0, 10.0
 
 
-def numpy_loop(p: dict[str, np.ndarray], x0: np.ndarray, steps: int, dt: float) -> np.ndarray:
+def numpy_loop(
+    p: dict[str, np.ndarray], settings: TclSettings, x0: np.ndarray, steps: int, dt: float
+) -> np.ndarray:
     """(3.8) all-to-all by hand: the work of one engine step without the framework around it."""
     phi, temp, s = x0[:, PHASE].copy(), x0[:, T].copy(), x0[:, S].copy()
-    n, lag, decay = len(phi), p["alpha"] + p["alpha_offset"], np.exp(-dt / p["rc"])
+    n, lag, decay = len(phi), settings.alpha + p["alpha_offset"], np.exp(-dt / p["rc"])
     for _ in range(steps):
         h = (np.sin(phi) >= 0.0).astype(float)
         up = h.sum() - h
         count = np.where(np.sin(phi + lag) >= 0.0, (n - 1.0) - up, up)
         target = p["t_a"] - s * p["pr"]
         temp = target + (temp - target) * decay
-        phi = np.mod(phi + dt * (p["omega"] + p["coupling"] * count), 2 * math.pi)
+        phi = np.mod(phi + dt * (p["omega"] + settings.coupling * count), 2 * math.pi)
         s = (np.sin(phi) - p["s0"] >= 0.0).astype(float)
     return phi
 
@@ -58,7 +60,7 @@ def engine_bench(overrides: list[str], hours: float) -> dict[str, Any]:
     _, traj = simulate(sc)
     engine_s, engine_cpu_s = time.perf_counter() - t0, time.process_time() - c0
     t0 = time.perf_counter()
-    phi = numpy_loop(pop.params, pop.x0, sc.run.steps, sc.run.dt)
+    phi = numpy_loop(pop.params, pop.settings, pop.x0, sc.run.steps, sc.run.dt)
     loop_s = time.perf_counter() - t0
     return {"agents": pop.n, "steps": sc.run.steps, "sim_hours": hours, "engine_s": round(engine_s, 3),
             "engine_cpu_s": round(engine_cpu_s, 3),

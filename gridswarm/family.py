@@ -1,30 +1,35 @@
 """Device families: the contract every model plugs into, and how the runners find them.
 
-A family is metadata around pure, vectorized functions (STYLE.md §1). It builds a `Population` from a scenario
-(ids, parameters, initial state, who listens to whom on each channel) and steps n rows at once. The in-process
-engine calls `step` with all N rows, an agent process with its own row (a shard host with its few rows) — the
-same function, so the runners agree to the last bit.
+A family is metadata around pure, vectorized functions (the physics a plain function, metadata in a small
+wrapper). It builds a `Population` from a scenario (ids, per-row parameters, scenario-wide settings, initial
+state, who listens to whom on each channel) and steps n rows at once. The in-process engine calls `Family.step`
+with all N rows, an agent process with its own row (a shard host with its few rows) — the same function with the
+same settings, so the runners agree to the last bit.
 
 Shapes: ``x`` (n, …) state rows; ``u[channel][field]`` (1, N) the newest value of every agent as this process
 knows it (broadcast against the rows); ``mask[channel]`` (n, N) True where row i listens to j *and* has a value
-from j; ``p[name]`` (n, …) parameter rows. `fields` returns what each row publishes, per channel.
+from j; ``p[name]`` (n, …) parameter rows; ``settings`` one `Settings` for the whole population. `Family.fields`
+returns what each row publishes, per channel.
 
 A family may also run a `Utility` in the coordinator: a pure function of every agent's published fields of step
-k−1 that sets references for step k (a centralized controller, a load-following loop, an aggregate).
+k−1 that sets references for step k (a centralized controller, a load-following loop, an aggregate). And it names
+the metrics of a run, computed from a `Series` (arrays of what the run published), for reports and sweeps.
 """
 
 from __future__ import annotations
 
 import importlib
+from abc import ABC, abstractmethod
 from collections.abc import Mapping
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, ClassVar, Protocol
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, ClassVar, Generic, Protocol, TypeVar
 
 import numpy as np
 from pydantic import BaseModel
 
 from gridswarm.batch import batch_type
 from gridswarm.errors import GridswarmError, UnknownAgentError, UnknownFamilyError
+from gridswarm.series import Series
 from gridswarm.wire import MessageType
 
 if TYPE_CHECKING:
@@ -35,17 +40,29 @@ Inputs = Mapping[str, Mapping[str, Array]]  # channel → field → (1, N)
 Published = dict[str, dict[str, Array]]  # channel → field → (n,)
 
 
+@dataclass(frozen=True, eq=False)
+class Settings:
+    """Scenario-wide constants of a population: one value for every row (a control law, a seed, a coupling gain,
+    the population's size). A family subclasses it with typed, frozen fields; this base has none. Every runner
+    hands the population's one instance to `Family.step`, so no row can disagree with another about them."""
+
+
+S = TypeVar("S", bound=Settings)
+
+
 @dataclass(frozen=True)
 class Population:
     """Everything the runners need about N agents of one family; row i is agent ``ids[i]``.
 
-    ``listens[channel][i, j]`` is True when agent i uses agent j's messages on that channel.
+    ``listens[channel][i, j]`` is True when agent i uses agent j's messages on that channel. ``params`` holds
+    what may differ from agent to agent (one row each); ``settings`` what the scenario fixes for all of them.
     """
 
     ids: tuple[str, ...]
     params: Mapping[str, Array]  # each of shape (N, …)
     x0: Array  # (N, …) initial state
     listens: Mapping[str, Array]  # channel → (N, N) bool
+    settings: Settings = field(default_factory=Settings)
 
     def __post_init__(self) -> None:
         n = len(self.ids)
@@ -84,28 +101,61 @@ class Utility(Protocol):
         ...
 
 
-class Family(Protocol):
-    """What a device family provides. ``Params`` validates the scenario table named after the family."""
+class Family(ABC, Generic[S]):
+    """What a device family provides; every family subclasses this, and every member below exists on each.
+
+    Required (no default): ``name``; ``channels`` — channel → message type, published every step in this order;
+    ``coupled`` — channel → the body fields neighbours use (empty: nobody listens on it); ``Params`` — the
+    pydantic model of the scenario table named after the family; `population`, `step`, `fields`.
+
+    Optional, with defaults: ``physical`` — channels that carry physics, not communication, so impairment rules
+    that name no channel spare them (default: none); `utility` — the coordinator-side logic (default: none);
+    ``metric_names`` / ``default_metric`` / `metrics` — what a run of the family is judged by (default: no
+    metrics, so a sweep refuses the family).
+    """
 
     name: ClassVar[str]
-    channels: ClassVar[Mapping[str, MessageType]]  # published every step, in this order
-    coupled: ClassVar[Mapping[str, tuple[str, ...]]]  # per channel, the body fields neighbours use
+    channels: ClassVar[Mapping[str, MessageType]]
+    coupled: ClassVar[Mapping[str, tuple[str, ...]]]
     Params: ClassVar[type[BaseModel]]
+    physical: ClassVar[frozenset[str]] = frozenset()
+    metric_names: ClassVar[tuple[str, ...]] = ()  # the keys `metrics` returns, known before any run
+    default_metric: ClassVar[str | None] = None  # one of metric_names: what a sweep maps unless told otherwise
 
-    def population(self, scenario: Scenario) -> Population: ...
+    @abstractmethod
+    def population(self, scenario: Scenario) -> Population:
+        """The N agents of ``scenario``; its ``settings`` must be of the type `step` takes."""
 
+    @abstractmethod
     def step(
         self, x: Array, u: Inputs, mask: Mapping[str, Array], refs: Mapping[str, float], p: Mapping[str, Array],
-        t: float, dt: float,
+        settings: S, t: float, dt: float,
     ) -> Array:
-        """Next state of n rows (see the module docstring for shapes)."""
-        ...
+        """Next state of n rows from time ``t`` (s) over ``dt`` (s) (see the module docstring for shapes)."""
 
+    @abstractmethod
     def fields(self, x: Array, p: Mapping[str, Array]) -> Published:
-        """Published body fields of n rows, per channel, each of shape (n,)."""
-        ...
+        """Published body fields of n rows, per channel, each of shape (n,) (or (n, k) for an array field)."""
 
-    def utility(self, scenario: Scenario, population: Population) -> Utility | None: ...
+    def utility(self, scenario: Scenario, population: Population) -> Utility | None:
+        """The coordinator's part of this family for this scenario; None: it only relays the timeline."""
+        return None
+
+    def metrics(self, series: Series, population: Population) -> dict[str, float]:
+        """Scalar results of one run, keyed by ``metric_names`` (units in each family's docstring), from the
+        series of what its agents published; NaN where a metric has no value in this run (e.g. never settled)."""
+        return {}
+
+
+def check_family(fam: Family, module: str) -> None:
+    """Refuse a family whose declarations contradict each other, saying what to fix."""
+    problems = [f"coupled channel {ch!r} is not among its channels" for ch in fam.coupled if ch not in fam.channels]
+    problems += [f"physical channel {ch!r} is not among its channels" for ch in fam.physical
+                 if ch not in fam.channels]
+    if fam.default_metric is not None and fam.default_metric not in fam.metric_names:
+        problems.append(f"default_metric {fam.default_metric!r} is not in metric_names {list(fam.metric_names)}")
+    if problems:
+        raise GridswarmError(f"family {fam.name!r} ({module}): {'; '.join(problems)}")
 
 
 _LOADED: dict[str, Family] = {}
@@ -127,9 +177,10 @@ def family(name: str) -> Family:
         registry = _registry()
         if name not in registry:
             raise UnknownFamilyError(name, sorted(registry))
-        fam = getattr(importlib.import_module(registry[name]), "FAMILY", None)
-        if fam is None or fam.name != name:
+        fam = vars(importlib.import_module(registry[name])).get("FAMILY")
+        if not isinstance(fam, Family) or fam.name != name:
             raise GridswarmError(f"{registry[name]} is registered for family {name!r} but defines no such FAMILY")
+        check_family(fam, registry[name])
         for message_type in fam.channels.values():
             batch_type(message_type)  # decodable before any shard has sent one
         _LOADED[name] = fam

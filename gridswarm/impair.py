@@ -211,5 +211,5 @@ def impairment(scenario: Scenario, fam: Family, population: Population) -> Impai
     """The scenario's emulated impairments over this population, or None."""
     if scenario.net.mode != "emulated" or not scenario.net.links:
         return None
-    physical = getattr(fam, "physical", ())
-    return Impairment(scenario.net, scenario.run.seed, population.ids, list(fam.channels), physical, scenario.run.dt)
+    return Impairment(scenario.net, scenario.run.seed, population.ids, list(fam.channels), sorted(fam.physical),
+                      scenario.run.dt)

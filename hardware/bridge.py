@@ -23,6 +23,7 @@ from typing import Any
 
 import zenoh
 
+from gridswarm.agents.tcl.params import TclSettings
 from gridswarm.config.scenario import Scenario
 from gridswarm.errors import GridswarmError
 from gridswarm.hardware.led_board import Board
@@ -140,13 +141,12 @@ class BoardAgent(Agent):
                                  f"it must lie in [0.01, 1000] (speed {0.01 * self.sim_per_board_s:g}"
                                  f"…{1000 * self.sim_per_board_s:g})")
         values = {Param.SCALE: scale, Param.MODE: float(Mode.DESYNCHRONIZED)}
-        p = self.p
-        if "duty" in p:
-            values[Param.DUTY] = float(p["duty"].mean())
-        if "integrated" in p:
-            values[Param.READING] = float(p["integrated"][0] > 0.5)
-        if "spacing" in p:
-            values[Param.ALPHA] = float(p["spacing"][0])
+        if "duty" in self.p:
+            values[Param.DUTY] = float(self.p["duty"].mean())
+        settings = self.pop.settings
+        if isinstance(settings, TclSettings):
+            values[Param.READING] = float(settings.integrated)
+            values[Param.ALPHA] = settings.spacing
         return values | board_values(self.scenario.refs, self.sim_per_board_s)
 
     def __enter__(self) -> BoardAgent:

@@ -12,23 +12,32 @@ and travels there too (DESIGN.md §1). The coordinator's references are the even
   ``omega_<i>_from`` (s) ramps it: ω_i(t) = ω_i + rate · max(0, t − from) (the r2 sweep of 4.23 in time).
 
 Evaluation order inside a step: references → ω_i(t) and W_ij for the own rows → one RK4 step of
-`generator_model.rk4_step` with neighbours extrapolated from their published (δ, δ̇) of the previous step.
+`gridswarm.agents.generator.model.rk4_step` with neighbours extrapolated from their published (δ, δ̇) of the
+previous step.
+
+Metrics (`GeneratorFamily.metrics`, at the last sample): ``R_final`` the global order parameter |mean_j e^{iδ_j}|
+(thesis Fig. 4.9(b)); ``R_area_min_final`` the least of the per-area ones (each area's own synchrony: it is 1 in
+the π-state, where the global R of two areas is 0); ``inter_area_angle_final`` the largest |ψ_a − ψ_b| between
+the areas' mean phases, rad in [0, π] (π: the π-state of Fig. 4.5); ``inter_area_drift`` the largest mean
+|d(ψ_a − ψ_b)/dt| over the last tenth of the run, rad/s (0 while the areas stay locked; a tripped tie drifts).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import ClassVar, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from gridswarm.agents.generator.model import TWO_PI, rk4_step, signed_coupling
+from gridswarm.agents.generator.model import TWO_PI, area_order, order_parameter, rk4_step, signed_coupling, wrap
 from gridswarm.agents.generator.stability import locked_state
 from gridswarm.agents.generator.systems import System, kundur, three_area, two_population
-from gridswarm.family import Array, Inputs, Population, Published
+from gridswarm.family import Array, Family, Inputs, Population, Published, Settings
 from gridswarm.names import agent_id
+from gridswarm.series import Series
 from gridswarm.wire import Field as WireField
 from gridswarm.wire import MessageType, register
 
@@ -149,11 +158,35 @@ def natural_frequencies(omega: Array, index: Array, refs: Mapping[str, float], t
     return out
 
 
-class GeneratorFamily:
+@dataclass(frozen=True, eq=False)
+class GeneratorSettings(Settings):
+    contrarian_gain: float  # κ across areas, unless the reference 'contrarian_gain' overrides it during a run
+
+
+def run_metrics(series: Series, areas: Array) -> dict[str, float]:
+    """The family's metrics (see the module docstring) from the recorded angles and each machine's area label."""
+    delta = series("phys", "delta")
+    r_area, psi = area_order(delta, areas)
+    pairs = [(a, b) for a in range(psi.shape[1]) for b in range(a + 1, psi.shape[1])]
+    gaps = np.stack([wrap(psi[:, b] - psi[:, a]) for a, b in pairs], axis=1) if pairs else np.zeros((len(delta), 1))
+    tail = series.tail()
+    drift = np.abs(np.diff(np.unwrap(gaps[tail], axis=0), axis=0) / np.diff(series.t[tail])[:, None])
+    return {
+        "R_final": float(order_parameter(delta[-1])),
+        "R_area_min_final": float(r_area[-1].min()),
+        "inter_area_angle_final": float(np.abs(gaps[-1]).max()),
+        "inter_area_drift": float(drift.mean(axis=0).max()) if drift.size else 0.0,
+    }
+
+
+class GeneratorFamily(Family[GeneratorSettings]):
     name: ClassVar[str] = "generator"
     channels: ClassVar[Mapping[str, MessageType]] = {"phys": PHYS}
     coupled: ClassVar[Mapping[str, tuple[str, ...]]] = {"phys": ("delta", "omega")}
     Params: ClassVar[type[BaseModel]] = GeneratorParams
+    metric_names: ClassVar[tuple[str, ...]] = (
+        "R_final", "R_area_min_final", "inter_area_angle_final", "inter_area_drift")
+    default_metric: ClassVar[str | None] = "R_area_min_final"
 
     def population(self, scenario) -> Population:
         params = GeneratorParams.model_validate(scenario.family_params())
@@ -164,23 +197,24 @@ class GeneratorFamily:
             ids=tuple(agent_id(self.name, i + 1) for i in range(n)),
             params={
                 "index": np.arange(1, n + 1, dtype=float),
+                "area": sys.areas.astype(float),
                 "k": sys.k,
                 "same_area": (sys.areas[:, None] == sys.areas[None, :]).astype(float),
                 "lag": sys.lag,
                 "omega": sys.omega,
                 "damping": sys.damping,
                 "inertia": sys.inertia,
-                "contrarian_gain": np.full(n, params.contrarian_gain),
             },
             x0=initial_state(params, sys, scenario.run.seed),
             listens={"phys": listens},
+            settings=GeneratorSettings(contrarian_gain=params.contrarian_gain),
         )
 
     def step(
         self, x: Array, u: Inputs, mask: Mapping[str, Array], refs: Mapping[str, float], p: Mapping[str, Array],
-        t: float, dt: float,
+        settings: GeneratorSettings, t: float, dt: float,
     ) -> Array:
-        kappa = refs.get("contrarian_gain", float(p["contrarian_gain"][0]))
+        kappa = refs.get("contrarian_gain", settings.contrarian_gain)
         inter = p["k"] if "inter_k" not in refs else np.full_like(p["k"], refs["inter_k"])
         across = -kappa * refs.get("tie", 1.0) * inter
         weight = np.where(p["same_area"] > 0, p["k"], across) * mask["phys"]
@@ -191,8 +225,8 @@ class GeneratorFamily:
     def fields(self, x: Array, p: Mapping[str, Array]) -> Published:
         return {"phys": {"delta": x[:, 0], "omega": x[:, 1]}}
 
-    def utility(self, scenario, population: Population) -> None:
-        return None  # the coordinator only relays the timeline's events
+    def metrics(self, series: Series, population: Population) -> dict[str, float]:
+        return run_metrics(series, population.params["area"])
 
 
 FAMILY = GeneratorFamily()

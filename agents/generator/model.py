@@ -23,6 +23,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from gridswarm.agents.integrate import rk4
+
 Array = np.ndarray
 TWO_PI = 2.0 * math.pi
 
@@ -117,15 +119,12 @@ def area_order(delta: Array, areas: Array) -> tuple[Array, Array]:
 
 
 def rk4_second_order(d: Array, v: Array, acc: Callable[[Array, Array, float], Array], dt: float) -> Array:
-    """One classical RK4 step of δ̇ = v, v̇ = acc(δ, v, s) (s: time into the step); δ wrapped to [0, 2π)."""
-    half = 0.5 * dt
-    a1 = acc(d, v, 0.0)
-    d2, v2 = d + half * v, v + half * a1
-    a2 = acc(d2, v2, half)
-    d3, v3 = d + half * v2, v + half * a2
-    a3 = acc(d3, v3, half)
-    d4, v4 = d + dt * v3, v + dt * a3
-    a4 = acc(d4, v4, dt)
-    d_next = d + (dt / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4)
-    v_next = v + (dt / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-    return np.stack([np.mod(d_next, TWO_PI), v_next], axis=-1)
+    """One RK4 step of δ̇ = v, v̇ = acc(δ, v, s) (s: time into the step), as (δ, v) stacked in the last axis;
+    δ wrapped to [0, 2π)."""
+
+    def rate(y: Array, s: float) -> Array:
+        return np.stack([y[..., 1], acc(y[..., 0], y[..., 1], s)], axis=-1)
+
+    y = rk4(rate, np.stack([d, v], axis=-1), dt)
+    y[..., 0] = np.mod(y[..., 0], TWO_PI)
+    return y

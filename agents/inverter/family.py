@@ -14,7 +14,13 @@ Channels (DESIGN.md §1–2):
 
 References: ``P_load`` (pu) — the switching load of Figure 2.5(a) on the timeline; ``Omega`` (CAPI only).
 Evaluation order inside a step: references → disturbance d_i(step) → held inputs → one RK4 step of
-`inverter_model.rk4_step`.
+`gridswarm.agents.inverter.model.rk4_step`.
+
+Metrics (`InverterFamily.metrics`, the three of §2.4.1.1 via `gridswarm.agents.inverter.metrics`), measured on the
+window from the first load step to the next change of ``P_load`` (the whole run if the load never changes):
+``frequency_s`` / ``consensus_s`` / ``sharing_s`` settling times (s; NaN: never settled in the window),
+``effort`` Σ_i ∫|Ω̇_i| dt (rad/s), and at the end of the run (mean over its last tenth) ``frequency_final``
+max_i |ω_i − ω_0| (rad/s) and ``sharing_final`` max_ij m_i P_i / (m_j P_j) − 1.
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ from typing import ClassVar
 import numpy as np
 from pydantic import BaseModel
 
+from gridswarm.agents.inverter.metrics import run_metrics
 from gridswarm.agents.inverter.model import (
     OMEGA,
     THETA,
@@ -40,11 +47,12 @@ from gridswarm.agents.inverter.model import (
     rk4_step,
 )
 from gridswarm.agents.inverter.network import Network, angles_for, build, droop_share, injections, load_angle
-from gridswarm.agents.inverter.params import CONTROLS, InverterParams
+from gridswarm.agents.inverter.params import Control, InverterParams
 from gridswarm.errors import ConfigError
-from gridswarm.family import Array, Inputs, Population, Published
+from gridswarm.family import Array, Family, Inputs, Population, Published, Settings
 from gridswarm.graphs import adjacency
 from gridswarm.names import agent_id
+from gridswarm.series import Series
 from gridswarm.wire import Field as WireField
 from gridswarm.wire import MessageType, register
 
@@ -84,6 +92,21 @@ class CapiUtility:
         return {**refs, "Omega": capi_update(cyber["Omega"], cyber["y"], self.k, self.dt)}
 
 
+@dataclass(frozen=True, eq=False)
+class InverterSettings(Settings):
+    """What the scenario fixes for every inverter: the secondary control law, where a DAPI/RADAPI controller
+    reads its output, the disturbance's seed, CAPI's integrator time constant (s), the load at t = 0 (pu), and
+    the microgrid's load-bus couplings b_Lj (N,) and initial angles θ_j(0) (N,) that every row needs of all."""
+
+    control: Control
+    network_output: bool
+    seed: int
+    k_capi: float
+    P_load: float
+    b_load: Array
+    theta0: Array
+
+
 def params_of(scenario) -> InverterParams:
     return InverterParams.model_validate(scenario.family_params())
 
@@ -120,12 +143,15 @@ def initial_state(p: InverterParams, net: Network, graph: Array) -> Array:
     return x
 
 
-class InverterFamily:
+class InverterFamily(Family[InverterSettings]):
     name: ClassVar[str] = "inverter"
     channels: ClassVar[Mapping[str, MessageType]] = {"phys": PHYS, "cyber": CYBER}
     coupled: ClassVar[Mapping[str, tuple[str, ...]]] = {"phys": ("theta", "omega"), "cyber": ("Omega", "y")}
     physical: ClassVar[frozenset[str]] = frozenset({"phys"})
     Params: ClassVar[type[BaseModel]] = InverterParams
+    metric_names: ClassVar[tuple[str, ...]] = (
+        "frequency_s", "consensus_s", "sharing_s", "effort", "frequency_final", "sharing_final")
+    default_metric: ClassVar[str | None] = "frequency_s"
 
     def population(self, scenario) -> Population:
         p = params_of(scenario)
@@ -148,47 +174,47 @@ class InverterFamily:
         return Population(
             ids=tuple(agent_id(self.name, i + 1) for i in range(n)),
             params={
-                "index": np.arange(n), "seed": np.full(n, scenario.run.seed, dtype=np.int64),
-                "control": full(CONTROLS.index(p.control)), "network_output": full(p.output == "network"),
-                "m": p.per_inverter("m"), "P_star": p.per_inverter("P_star"), "tau": full(p.tau),
-                "k": p.k_effective(), "k_capi": full(k_capi), "gamma": full(p.gamma), "delta": full(p.delta),
-                "c_min": full(p.c_min), "sigma": full(p.sigma), "P_load": full(p.P_load),
-                "graph": graph.astype(float), "b": net.b, "b_load": np.tile(net.b_load, (n, 1)),
-                "theta0": np.tile(x0[:, THETA], (n, 1)),
+                "index": np.arange(n), "m": p.per_inverter("m"), "P_star": p.per_inverter("P_star"),
+                "tau": full(p.tau), "k": p.k_effective(), "gamma": full(p.gamma), "delta": full(p.delta),
+                "c_min": full(p.c_min), "sigma": full(p.sigma), "graph": graph.astype(float), "b": net.b,
             },
             x0=x0,
             listens={"phys": net.listens(), "cyber": cyber},
+            settings=InverterSettings(
+                control=p.control, network_output=p.output == "network", seed=scenario.run.seed, k_capi=k_capi,
+                P_load=p.P_load, b_load=net.b_load, theta0=x0[:, THETA].copy(),
+            ),
         )
 
     def step(
         self, x: Array, u: Inputs, mask: Mapping[str, Array], refs: Mapping[str, float], p: Mapping[str, Array],
-        t: float, dt: float,
+        settings: InverterSettings, t: float, dt: float,
     ) -> Array:
         n, n_all = x.shape[0], p["b"].shape[1]
         rows, own = np.arange(n), p["index"].astype(int)
-        control = CONTROLS[int(p["control"][0])]
+        control = settings.control
         if control == "capi" and "Omega" in refs:
             x = x.copy()
             x[:, OMEGA] = refs["Omega"]
         y = None
-        if control in ("dapi", "radapi") and p["network_output"][0]:
+        if control in ("dapi", "radapi") and settings.network_output:
             heard = mask["cyber"][rows, own]
             y = np.where(heard, np.broadcast_to(u["cyber"]["y"], (n, n_all))[rows, own], 0.0)  # unheard: no action
         graph = p["graph"] > 0
         held = Held(
-            theta_all=np.where(mask["phys"], u["phys"]["theta"], p["theta0"]),  # unheard yet: the initial angle
+            theta_all=np.where(mask["phys"], u["phys"]["theta"], settings.theta0),  # unheard yet: the initial angle
             omega_all=np.where(mask["phys"], u["phys"]["omega"], 0.0),
             own=own,
             omega_nb=u["cyber"]["Omega"],
             heard=graph & mask["cyber"],
             y=y,
-            d=disturbance(int(p["seed"][0]), own, round(t / dt) + 1, p["sigma"]),
-            p_load=float(refs.get("P_load", p["P_load"][0])),
+            d=disturbance(settings.seed, own, round(t / dt) + 1, p["sigma"]),
+            p_load=float(refs.get("P_load", settings.P_load)),
         )
         law = Law(
             control=control, m=p["m"], p_star=p["P_star"], tau=p["tau"], k=p["k"], gamma=p["gamma"],
-            delta=p["delta"], c_min=p["c_min"], b_rows=p["b"], b_load_own=p["b_load"][rows, own],
-            b_load_all=p["b_load"][0], adj=graph,
+            delta=p["delta"], c_min=p["c_min"], b_rows=p["b"], b_load_own=settings.b_load[own],
+            b_load_all=settings.b_load, adj=graph,
         )
         return rk4_step(x, held, law, dt)
 
@@ -200,9 +226,16 @@ class InverterFamily:
         }
 
     def utility(self, scenario, population: Population) -> CapiUtility | None:
-        if CONTROLS[int(population.params["control"][0])] != "capi":
+        settings = population.settings
+        assert isinstance(settings, InverterSettings)
+        if settings.control != "capi":
             return None  # DAPI/RADAPI: the coordinator relays the load timeline only
-        return CapiUtility(k=float(population.params["k_capi"][0]), dt=scenario.run.dt)
+        return CapiUtility(k=settings.k_capi, dt=scenario.run.dt)
+
+    def metrics(self, series: Series, population: Population) -> dict[str, float]:
+        settings = population.settings
+        assert isinstance(settings, InverterSettings)
+        return run_metrics(series, population.params["m"], settings.P_load)
 
 
 FAMILY = InverterFamily()

@@ -1,12 +1,13 @@
-"""Ch. 2 metrics, computed from a run's recording (§2.4.1.1 and what the thesis could not measure).
+"""Ch. 2 metrics as pure functions of a run's arrays (§2.4.1.1 and what the thesis could not measure).
 
 - Metric 1, output frequency: settling time of max_i |ω_i − ω_0| into a band;
 - Metric 2, control effort: settling time of the Ω consensus max_ij |Ω_i − Ω_j| into a band, plus the effort
   itself as the total variation Σ_i ∫ |Ω̇_i| dt;
 - Metric 3, active power sharing: settling time of max_ij m_i P_i / (m_j P_j) − 1 (P_i/P_j → m_j/m_i);
-- Net Gain (2.29) = (DAPI − RADAPI) / DAPI × 100;
-- communication cost per controller (messages and bytes on its cyber key) and the measured delay and loss of
-  every link (the agents' own ``links`` reports; distributed runs only).
+- Net Gain (2.29) = (DAPI − RADAPI) / DAPI × 100.
+
+The thesis reproduction reads a `Trace` from a recording (with the communication cost besides); the family's
+run metrics (`run_metrics`) take it from the kernel's `Series` of any run.
 
 A settling time is measured from the event that opens a window to the last exit from the band before the window
 closes: the first sample after which the error stays inside. None means it never settled in that window.
@@ -16,13 +17,12 @@ change of Ω the secondary control must supply): 2 % for frequency and Ω; 1 % f
 
 from __future__ import annotations
 
-from collections import defaultdict
-from dataclasses import dataclass, field
-from pathlib import Path
+import math
+from dataclasses import dataclass
 
 import numpy as np
 
-from gridswarm.coordinator.record.reader import iter_messages
+from gridswarm.series import Series
 
 FREQUENCY_BAND = 0.02  # of the step's droop-only frequency change
 CONSENSUS_BAND = 0.02  # of the same scale (the Ω change asked for)
@@ -31,7 +31,7 @@ SHARING_BAND = 0.01  # relative error of P_i/P_j against m_j/m_i
 
 @dataclass(frozen=True)
 class Trace:
-    """Per step k (rows) and inverter (columns), read back from ``run.mcap``."""
+    """Per step k (rows) and inverter (columns) of one run."""
 
     ids: tuple[str, ...]
     t: np.ndarray  # (T,) s of simulated time
@@ -40,45 +40,12 @@ class Trace:
     theta: np.ndarray  # (T, N) rad
     omega_sec: np.ndarray  # (T, N) Ω_i, rad/s
     gains: np.ndarray  # (T, N, N) c_ij
-    messages: dict[str, int] = field(default_factory=dict)  # cyber messages per inverter
-    bytes: dict[str, int] = field(default_factory=dict)  # cyber payload bytes per inverter
-    links: dict[tuple[str, str, str], dict[str, float]] = field(default_factory=dict)  # (channel, dst, src) → stats
 
-
-def read_trace(mcap: Path) -> Trace:
-    """One pass over the recording: inverter phys/cyber bodies by seq, the cyber cost, the last link reports."""
-    rows: dict[tuple[str, str], dict[int, tuple[float, dict]]] = defaultdict(dict)
-    messages: defaultdict[str, int] = defaultdict(int)
-    size: defaultdict[str, int] = defaultdict(int)
-    last_links: dict[tuple[str, str], dict] = {}
-    for msg in iter_messages(mcap):
-        env = msg.envelope
-        if env is None:
-            continue
-        if env.type in ("inverter.phys", "inverter.cyber"):
-            channel = env.type.split(".")[1]
-            rows[(channel, env.src)].setdefault(env.seq, (env.t_sim, env.body))
-            if channel == "cyber":
-                messages[env.src] += 1
-                size[env.src] += len(msg.raw)
-        elif env.type == "agent.links":
-            last_links[(env.body.get("channel", "?"), env.src)] = env.body
-    ids = tuple(sorted({src for _, src in rows}, key=lambda a: int(a.split("/")[1])))
-    seqs = sorted(set.intersection(*(set(by_seq) for by_seq in rows.values())))  # steps every agent has on record
-
-    def column(channel: str, name: str) -> np.ndarray:
-        return np.array([[rows[(channel, a)][s][1][name] for a in ids] for s in seqs], dtype=float)
-
-    links = {}
-    for (channel, dst), body in last_links.items():
-        for i, src in enumerate(body["src"]):
-            links[(channel, dst, src)] = {k: float(body[k][i]) for k in body if k not in ("src", "channel")}
-    return Trace(
-        ids=ids, t=np.array([rows[("phys", ids[0])][s][0] for s in seqs]),
-        omega=column("phys", "omega"), power=column("phys", "P"), theta=column("phys", "theta"),
-        omega_sec=column("cyber", "Omega"), gains=column("cyber", "c"),
-        messages=dict(messages), bytes=dict(size), links=links,
-    )
+    @classmethod
+    def of(cls, series: Series) -> Trace:
+        """The inverters' ``phys`` and ``cyber`` fields of a run."""
+        return cls(series.ids, series.t, series("phys", "omega"), series("phys", "P"), series("phys", "theta"),
+                   series("cyber", "Omega"), series("cyber", "c"))
 
 
 def settling_time(t: np.ndarray, error: np.ndarray, band: float, t0: float, t1: float) -> float | None:
@@ -149,3 +116,27 @@ def gain_decay_rate(tr: Trace, t0: float, t1: float, i: int = 0, j: int = 1) -> 
     c = tr.gains[inside, i, j]
     slope = np.polyfit(tr.t[inside] - t0, np.log(c), 1)[0]
     return float(-slope)
+
+
+def load_window(t: np.ndarray, load: np.ndarray) -> Window:
+    """From the first change of the load P_L(t) (pu, in force at each sample) to the next one, or the end; a run
+    whose load never changes is one window from 0 whose scale is the whole load."""
+    changes = np.flatnonzero(np.diff(load) != 0) + 1
+    end = float(t[-1]) + 1e-6  # the last sample inside
+    if changes.size == 0:
+        return Window(float(t[0]), end, abs(float(load[0])))
+    first = changes[0]
+    t1 = float(t[changes[1]]) if changes.size > 1 else end
+    return Window(float(t[first]), t1, abs(float(load[first] - load[first - 1])))
+
+
+def run_metrics(series: Series, m: np.ndarray, p_load: float) -> dict[str, float]:
+    """The family's metrics of one run (units in `gridswarm.agents.inverter.family`): metrics 1–3 and the effort
+    on the first load step's window, the frequency deviation and sharing error over the last tenth of the run.
+    ``p_load`` is the load (pu) where the scenario sets no ``P_load`` reference."""
+    tr = Trace.of(series)
+    window = load_window(tr.t, series.ref("P_load", p_load))
+    settled = {k: math.nan if v is None else v for k, v in metrics(tr, m, window).items()}
+    tail = series.tail()
+    return {**settled, "frequency_final": float(frequency_error(tr)[tail].mean()),
+            "sharing_final": float(sharing_error(tr, m)[tail].mean())}

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gridswarm.agents.integrate import rk4
 from gridswarm.agents.inverter.network import injections, load_angle
 from gridswarm.impair import uniform
 
@@ -107,13 +108,8 @@ def rk4_step(x: Array, held: Held, law: Law, dt: float) -> Array:
     """One RK4 step of every row; θ wrapped to [−π, π), P and ω_out refreshed for publishing."""
     n_all = held.theta_all.shape[1]
     cols = columns(n_all)
-    s = x[:, : C + n_all]
-    k1 = derivative(s, held, law, 0.0)
-    k2 = derivative(s + 0.5 * dt * k1, held, law, 0.5 * dt)
-    k3 = derivative(s + 0.5 * dt * k2, held, law, 0.5 * dt)
-    k4 = derivative(s + dt * k3, held, law, dt)
+    core = rk4(lambda s, at: derivative(s, held, law, at), x[:, : C + n_all], dt)
     out = x.copy()
-    core = s + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     core[:, THETA] = np.mod(core[:, THETA] + math.pi, 2.0 * math.pi) - math.pi
     out[:, : C + n_all] = core
     out[:, cols["P"]] = power(core[:, THETA], held, law, dt)

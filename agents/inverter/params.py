@@ -26,7 +26,6 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 Control = Literal["none", "dapi", "radapi", "capi"]
-CONTROLS: tuple[str, ...] = ("none", "dapi", "radapi", "capi")
 
 
 class InverterParams(BaseModel):

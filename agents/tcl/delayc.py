@@ -18,14 +18,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
 from gridswarm.agents.tcl import models as m
+from gridswarm.agents.tcl.params import Track
 
 Array = np.ndarray
-Track = Literal["peak", "rms"]
 _SAMPLES = 512  # samples per nominal period when a period is evaluated explicitly
 
 
@@ -52,6 +51,11 @@ class DelayC:
     @property
     def span(self) -> tuple[float, float]:
         return float(self.values.min()), float(self.values.max())
+
+
+def window_steps(window_s: float, dt: float) -> int:
+    """Samples in a measuring window of ``window_s`` seconds (at least one)."""
+    return max(1, round(window_s / dt))
 
 
 def measure(p_agg: Array, track: Track, axis: int = 0) -> Array:
@@ -84,11 +88,13 @@ def averaging_map(p: dict[str, Array], spacings: Array, track: Track, n_full: in
 
 
 def kuramoto_map(
-    p: dict[str, Array], phase0: Array, alphas: Array, track: Track, n_full: int, dt: float, steps: int, window: int,
+    p: dict[str, Array], coupling: float, phase0: Array, alphas: Array, track: Track, n_full: int, dt: float,
+    steps: int, window: int,
 ) -> Array:
-    """(3.6) mean-field ensemble, one copy per α, from the same initial phases; measured over the last window."""
+    """(3.6) mean-field ensemble, one copy per α, from the same initial phases; measured over the last window.
+    ``coupling`` is the full population's K."""
     n = len(phase0)
-    k = p["coupling"] * (n_full - 1) / max(n - 1, 1)  # the same K·(N − 1) as the full population
+    k = coupling * (n_full - 1) / max(n - 1, 1)  # the same K·(N − 1) as the full population
     lag = alphas[:, None] + p["alpha_offset"][None, :]
     phi = np.tile(phase0, (len(alphas), 1))
     power = p["power"] * p["eta"]

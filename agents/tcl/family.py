@@ -20,6 +20,13 @@ Step (one row or many, the same arithmetic — written down once):
   3. the phase: Kuramoto — Euler with the discordant count held (its right-hand side is piecewise constant);
      averaging — the consensus solved exactly over dt, then the literal (or integrated) phase of (3.15);
   4. s ← H(sin φ − s_0); published: T, s, phase, f and h = H(sin φ) (the bit the Boolean coupling counts).
+
+Metrics (`gridswarm.agents.tcl.metrics.run_metrics`): the aggregate P_agg(t) = Σ P_i η_i s_i(t) against its
+reference — the demand's share of the synchronized peak (or rms) while the utility follows a ``demand``, else the
+population's mean draw Σ P_i η_i duty_i (a flat aggregate, the goal of de-synchronization). ``tracking_rms_pct``
+and ``tracking_worst_pct``: RMS and largest |tracked − reference| in % of the synchronized peak Σ P_i η_i;
+``fluctuation_pct``: half the peak-to-peak of P_agg over the second half of the run, in % of its mean;
+``duty``: the fraction of TCL-samples ON.
 """
 
 from __future__ import annotations
@@ -32,10 +39,12 @@ import numpy as np
 from pydantic import BaseModel
 
 from gridswarm.agents.tcl import models as m
-from gridswarm.agents.tcl.params import AUX, MODELS, PHASE, F, S, T, TclParams, build_params
+from gridswarm.agents.tcl.metrics import METRIC_NAMES, run_metrics
+from gridswarm.agents.tcl.params import AUX, PHASE, F, S, T, TclParams, TclSettings, build_params
 from gridswarm.agents.tcl.utility import TclUtility
-from gridswarm.family import Array, Inputs, Population, Published
+from gridswarm.family import Array, Family, Inputs, Population, Published
 from gridswarm.names import agent_id
+from gridswarm.series import Series
 from gridswarm.wire import Field as WireField
 from gridswarm.wire import MessageType, register
 
@@ -52,24 +61,25 @@ STATE = register(
         "State of one thermostatically controlled load after a step.",
     )
 )
-THERMOSTAT, KURAMOTO, AVERAGING = MODELS["thermostat"], MODELS["kuramoto"], MODELS["averaging"]
 
 
-class TclFamily:
+class TclFamily(Family[TclSettings]):
     name: ClassVar[str] = "tcl"
     channels: ClassVar[Mapping[str, MessageType]] = {"state": STATE}
     coupled: ClassVar[Mapping[str, tuple[str, ...]]] = {}  # the coupling comes through the utility's refs
     Params: ClassVar[type[BaseModel]] = TclParams
+    metric_names: ClassVar[tuple[str, ...]] = METRIC_NAMES
+    default_metric: ClassVar[str | None] = "tracking_rms_pct"
 
     def config(self, scenario) -> TclParams:
         return TclParams.model_validate(scenario.family_params())
 
     def population(self, scenario) -> Population:
         cfg = self.config(scenario)
-        params, x0 = build_params(cfg, scenario.run.seed)
+        params, settings, x0 = build_params(cfg, scenario.run.seed)
         return Population(
             ids=tuple(agent_id(self.name, i + 1) for i in range(cfg.n)), params=params, x0=x0,
-            listens=self.listens(scenario, cfg),
+            listens=self.listens(scenario, cfg), settings=settings,
         )
 
     def listens(self, scenario, cfg: TclParams) -> dict[str, Array]:
@@ -79,59 +89,61 @@ class TclFamily:
 
     # -- what differs between the all-to-all and the graph family --------------------------------------------
     def neighbours_up(self, h: Array, u: Inputs, mask: Mapping[str, Array], refs: Mapping[str, float],
-                      p: Mapping[str, Array]) -> tuple[Array, Array] | None:
+                      settings: TclSettings) -> tuple[Array, Array | float] | None:
         """(#neighbours with H(sin φ_j) = 1, #neighbours) per row; None when unknown (no aggregate yet)."""
         if "n_up" not in refs:
             return None
-        return refs["n_up"] - h, p["n_total"] - 1.0
+        return refs["n_up"] - h, settings.n - 1.0
 
     def consensus(self, f: Array, u: Inputs, mask: Mapping[str, Array], refs: Mapping[str, float],
-                  p: Mapping[str, Array], dt: float) -> Array:
+                  settings: TclSettings, dt: float) -> Array:
         """f after dt of (3.14); all-to-all solved exactly around the conserved mean f̄."""
         if "f_mean" not in refs:
             return f
-        return m.consensus_all_to_all(f, refs["f_mean"], p["weight"] * p["n_total"], dt)
+        return m.consensus_all_to_all(f, refs["f_mean"], settings.weight * settings.n, dt)
 
     # -- the contract ------------------------------------------------------------------------------------------
     def step(
         self, x: Array, u: Inputs, mask: Mapping[str, Array], refs: Mapping[str, float], p: Mapping[str, Array],
-        t: float, dt: float,
+        settings: TclSettings, t: float, dt: float,
     ) -> Array:
-        model = int(p["model"][0])
         out = x.copy()
         temp, s, phase = x[:, T], x[:, S], x[:, PHASE]
         thermal = (p["rc"], p["pr"], p["t_a"], p["t_min"], p["t_max"])
-        if model == THERMOSTAT:
+        if settings.model == "thermostat":
             out[:, T], out[:, S] = m.thermostat_step(temp, s, *thermal, dt)
             out[:, PHASE] = m.thermostat_phase(out[:, T], out[:, S], *thermal, p["duty"])
             return out
         out[:, T] = m.temperature_step(temp, s, p["rc"], p["pr"], p["t_a"], dt)
-        alpha = self.alpha(refs, p, model)
-        if model == KURAMOTO:
-            counts = self.neighbours_up(m.heaviside(np.sin(phase)), u, mask, refs, p)
+        alpha = self.alpha(refs, settings)
+        if settings.model == "kuramoto":
+            counts = self.neighbours_up(m.heaviside(np.sin(phase)), u, mask, refs, settings)
             lagged = m.heaviside(np.sin(phase + alpha + p["alpha_offset"]))
             count = 0.0 if counts is None else m.discordant_count(lagged, *counts)
-            out[:, PHASE], rate = m.kuramoto_step(phase, p["omega"], p["coupling"], count, dt)
+            out[:, PHASE], rate = m.kuramoto_step(phase, p["omega"], settings.coupling, count, dt)
             out[:, F] = rate / m.TWO_PI
         else:
-            f_new = self.consensus(x[:, F], u, mask, refs, p, dt)
+            f_new = self.consensus(x[:, F], u, mask, refs, settings, dt)
             offset = p["psi"] + alpha * p["rank"]
-            integrated = p["integrated"] > 0.5
-            out[:, AUX] = np.where(integrated, np.mod(x[:, AUX] + math.pi * (x[:, F] + f_new) * dt, m.TWO_PI), 0.0)
-            out[:, PHASE] = np.where(integrated, np.mod(out[:, AUX] + offset, m.TWO_PI),
-                                     m.averaging_phase(f_new, t + dt, offset))
+            if settings.integrated:
+                out[:, AUX] = np.mod(x[:, AUX] + math.pi * (x[:, F] + f_new) * dt, m.TWO_PI)
+                out[:, PHASE] = np.mod(out[:, AUX] + offset, m.TWO_PI)
+            else:
+                out[:, AUX] = 0.0
+                out[:, PHASE] = m.averaging_phase(f_new, t + dt, offset)
             out[:, F] = f_new
         out[:, S] = m.switching(out[:, PHASE], p["s0"])
         return out
 
     @staticmethod
-    def alpha(refs: Mapping[str, float], p: Mapping[str, Array], model: int) -> Array | float:
+    def alpha(refs: Mapping[str, float], settings: TclSettings) -> float:
         """α of this step: the utility's, else the fallback when the signal is lost, else the scenario's."""
+        kuramoto = settings.model == "kuramoto"
         if "alpha" in refs:
             return refs["alpha"]
         if refs.get("utility", 1.0) == 0.0:
-            return p["fallback_alpha"] if model == KURAMOTO else m.TWO_PI / p["n_total"]
-        return p["alpha"] if model == KURAMOTO else p["spacing"]
+            return settings.fallback_alpha if kuramoto else m.TWO_PI / settings.n
+        return settings.alpha if kuramoto else settings.spacing
 
     def fields(self, x: Array, p: Mapping[str, Array]) -> Published:
         return {"state": {"T": x[:, T], "s": x[:, S], "phase": x[:, PHASE], "f": x[:, F],
@@ -141,6 +153,11 @@ class TclFamily:
         names = set(scenario.refs) | {k for e in scenario.timeline for k in e.set}
         return TclUtility(self.config(scenario), population, scenario.run.dt, mean_field=not self.coupled,
                           load_following="demand" in names)
+
+    def metrics(self, series: Series, population: Population) -> dict[str, float]:
+        settings = population.settings
+        assert isinstance(settings, TclSettings)
+        return run_metrics(series, population.params, settings)
 
 
 FAMILY = TclFamily()

@@ -1,22 +1,19 @@
-"""Metrics of thesis ch. 3, from trajectories or from a recording: P_agg, errors (3.18), P_norm (3.16), P_red (3.17),
-switching statistics and the FFT of s(t). Time series are sampled every ``dt`` seconds along axis 0."""
+"""Metrics of thesis ch. 3 as pure functions of arrays: P_agg, errors (3.18), P_norm (3.16), P_red (3.17),
+switching statistics and the FFT of s(t) — and the TCL families' run metrics (`run_metrics`) from a `Series`.
+Time series are sampled every ``dt`` seconds along axis 0."""
 
 from __future__ import annotations
 
-from pathlib import Path
+from collections.abc import Mapping
 
 import numpy as np
 
-from gridswarm.coordinator.record.reader import trajectories
+from gridswarm.agents.tcl.delayc import synchronized_reference, window_steps
+from gridswarm.agents.tcl.params import TclSettings
+from gridswarm.series import Series
 
 Array = np.ndarray
-
-
-def recorded_states(path: str | Path, field: str, msg_type: str = "tcl.state") -> tuple[Array, Array, list[str]]:
-    """``field`` of every TCL from a run.mcap: (t_sim (steps+1,), values (steps+1, N), ids in index order)."""
-    tr = trajectories(path, msg_type, field)
-    ids = sorted(tr, key=lambda a: int(a.rsplit("/", 1)[1]))
-    return tr[ids[0]].t_sim, np.stack([tr[a].value for a in ids], axis=1), ids
+METRIC_NAMES = ("tracking_rms_pct", "tracking_worst_pct", "fluctuation_pct", "duty")
 
 
 def aggregate(s: Array, power: Array) -> Array:
@@ -99,3 +96,32 @@ def dominant_frequency(s: Array, dt: float, pad: int = 8) -> float:
         shift = 0.5 * (a - c) / (a - 2 * b + c) if (a - 2 * b + c) != 0 else 0.0
         return float(freq[i] + shift * (freq[1] - freq[0]))
     return float(freq[i])
+
+
+def reference_track(series: Series, p: Mapping[str, Array], settings: TclSettings) -> tuple[Array, Array, Array]:
+    """(what is tracked, its reference), kW per sample, and where the two are compared. While the utility follows
+    a ``demand`` (a share of the synchronized peak or rms), the tracked quantity is that peak or rms of P_agg over
+    the utility's window, compared while the utility is online; else P_agg itself against the population's mean
+    draw Σ P_i η_i duty_i, at every sample."""
+    power = p["power"] * p["eta"]
+    p_agg = aggregate(series("state", "s"), power)
+    if "demand" not in series.refs:
+        return p_agg, np.full(len(p_agg), float(power @ p["duty"])), np.ones(len(p_agg), dtype=bool)
+    dt = float(np.median(np.diff(series.t))) if len(series.t) > 1 else 1.0
+    tracked = window_measure(p_agg, window_steps(settings.window_s, dt), settings.track)
+    reference = series.ref("demand", np.nan) * synchronized_reference(power, p["s0"], settings.track)
+    return tracked, reference, ~np.isnan(reference) & (series.ref("utility", 1.0) != 0.0)
+
+
+def run_metrics(series: Series, p: Mapping[str, Array], settings: TclSettings) -> dict[str, float]:
+    """The TCL families' metrics of one run (see `gridswarm.agents.tcl.family`); ``p`` the population's rows."""
+    power = p["power"] * p["eta"]
+    tracked, reference, compared = reference_track(series, p, settings)
+    error = (tracked - reference)[compared] / power.sum() * 100.0
+    second_half = aggregate(series("state", "s"), power)[len(series.t) // 2 :]
+    return {
+        "tracking_rms_pct": rms(error) if error.size else float("nan"),
+        "tracking_worst_pct": float(np.max(np.abs(error))) if error.size else float("nan"),
+        "fluctuation_pct": fluctuation_percent(second_half),
+        "duty": float(np.mean(series("state", "s"))),
+    }

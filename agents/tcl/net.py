@@ -13,14 +13,14 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import ClassVar, Literal
 
-import networkx as nx
 import numpy as np
 from pydantic import BaseModel, Field, model_validator
 
 from gridswarm.agents.tcl import models as m
 from gridswarm.agents.tcl.family import STATE, TclFamily
-from gridswarm.agents.tcl.params import TclParams
+from gridswarm.agents.tcl.params import TclParams, TclSettings
 from gridswarm.family import Array, Inputs
+from gridswarm.graphs import adjacency
 from gridswarm.wire import MessageType
 
 
@@ -40,27 +40,6 @@ class TclNetParams(TclParams):
         return self
 
 
-def graph_adjacency(cfg: TclNetParams, seed: int) -> Array:
-    """(N, N) bool adjacency, no self-loops."""
-    n = cfg.n
-    if cfg.graph == "all":
-        g = nx.complete_graph(n)
-    elif cfg.graph == "ring":
-        g = nx.cycle_graph(n)
-    elif cfg.graph == "lattice":
-        g = nx.watts_strogatz_graph(n, cfg.degree, 0.0)
-    elif cfg.graph == "random_regular":
-        g = nx.random_regular_graph(cfg.degree, n, seed=seed)
-    else:
-        g = nx.Graph()
-        g.add_nodes_from(range(n))
-        for a, b in cfg.edges:
-            if not (1 <= a <= n and 1 <= b <= n) or a == b:
-                raise ValueError(f"edge ({a}, {b}) must join two distinct TCLs in 1…{n}")
-            g.add_edge(a - 1, b - 1)
-    return nx.to_numpy_array(g, nodelist=range(n), dtype=bool)
-
-
 class TclNetFamily(TclFamily):
     name: ClassVar[str] = "tcl_net"
     channels: ClassVar[Mapping[str, MessageType]] = {"state": STATE}
@@ -72,19 +51,19 @@ class TclNetFamily(TclFamily):
 
     def listens(self, scenario, cfg: TclParams) -> dict[str, Array]:
         assert isinstance(cfg, TclNetParams)
-        return {"state": graph_adjacency(cfg, scenario.run.seed)}
+        return {"state": adjacency(cfg.n, cfg.graph, cfg.edges, cfg.degree, scenario.run.seed)}
 
     def neighbours_up(self, h: Array, u: Inputs, mask: Mapping[str, Array], refs: Mapping[str, float],
-                      p: Mapping[str, Array]) -> tuple[Array, Array]:
+                      settings: TclSettings) -> tuple[Array, Array]:
         heard = mask["state"]
         return (u["state"]["h"] * heard).sum(axis=1), heard.sum(axis=1).astype(float)
 
     def consensus(self, f: Array, u: Inputs, mask: Mapping[str, Array], refs: Mapping[str, float],
-                  p: Mapping[str, Array], dt: float) -> Array:
+                  settings: TclSettings, dt: float) -> Array:
         heard = mask["state"]
         degree = heard.sum(axis=1).astype(float)
         mean = (u["state"]["f"] * heard).sum(axis=1) / np.maximum(degree, 1.0)
-        return np.where(degree > 0, m.consensus_held(f, mean, p["weight"] * degree, dt), f)
+        return np.where(degree > 0, m.consensus_held(f, mean, settings.weight * degree, dt), f)
 
 
 FAMILY = TclNetFamily()

@@ -12,17 +12,19 @@ hybrid model), ``aux`` (the integrated averaging phase without α; unused otherw
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from gridswarm.agents.tcl import models as m
+from gridswarm.family import Settings
 
 HOUR = 3600.0  # s
 T, S, PHASE, F, AUX = range(5)  # state columns
-MODELS = {"thermostat": 0, "kuramoto": 1, "averaging": 2}
 Model = Literal["thermostat", "kuramoto", "averaging"]
+Track = Literal["peak", "rms"]
 
 
 class _Strict(BaseModel):
@@ -84,7 +86,7 @@ class AveragingParams(_Strict):
 class UtilityParams(_Strict):
     """The utility coordinator: aggregate, DelayC (reference → α) and load following (Figure 3.2)."""
 
-    track: Literal["peak", "rms"] = Field("peak", description="quantity followed: peak or rms of P_agg over a window")
+    track: Track = Field("peak", description="quantity followed: peak or rms of P_agg over a window")
     window_s: float | None = Field(None, gt=0, description="measuring window, s; None: one nominal period")
     map: Literal["ensemble", "pair"] = Field(
         "ensemble", description="DelayC map: simulated with this population's model, or the thesis's pair (Fig 3.12)")
@@ -113,13 +115,29 @@ class TclParams(_Strict):
         return self
 
 
+@dataclass(frozen=True, eq=False)
+class TclSettings(Settings):
+    """What the scenario fixes for every TCL of a population (times in seconds, angles in rad)."""
+
+    model: Model
+    n: int  # N: the all-to-all sums run over the N − 1 others
+    coupling: float  # K of (3.6), rad/s per discordant neighbour (already /N if the scenario scales it so)
+    alpha: float  # Kuramoto lag α of (3.6) while no reference sets one
+    fallback_alpha: float  # the lag a Kuramoto TCL takes when the utility's signal is lost (§3.3.5)
+    weight: float  # W of (3.14), 1/s per neighbour (already /N if the scenario scales it so)
+    spacing: float  # averaging: α between consecutive TCLs in (3.15)
+    integrated: bool  # averaging: the phase ∫ 2π f_i dt + α_i instead of the literal 2π f_i t + α_i
+    track: Track  # what the utility follows: the peak or the rms of P_agg over a window
+    window_s: float  # that window, s
+
+
 def _draw(rng: np.random.Generator, lo_hi: tuple[float, float], n: int) -> np.ndarray:
     lo, hi = lo_hi
     return np.full(n, lo) if lo == hi else rng.uniform(lo, hi, n)
 
 
-def build_params(cfg: TclParams, seed: int) -> tuple[dict[str, np.ndarray], np.ndarray]:
-    """Per-row parameters (all in seconds) and the initial state x0 (n, 5) of a population."""
+def build_params(cfg: TclParams, seed: int) -> tuple[dict[str, np.ndarray], TclSettings, np.ndarray]:
+    """Per-row parameters and the settings (all in seconds) and the initial state x0 (n, 5) of a population."""
     n, u = cfg.n, cfg.unit
     rng = np.random.default_rng(seed)
     full = lambda v: np.full(n, float(v))  # noqa: E731  # one value for every row
@@ -144,22 +162,26 @@ def build_params(cfg: TclParams, seed: int) -> tuple[dict[str, np.ndarray], np.n
     weight = a.weight / (n if a.weight_scale == "per_n" else 1)
     spacing = m.TWO_PI / n if a.spacing is None else a.spacing
     params = {
-        "model": full(MODELS[cfg.model]), "n_total": full(n), "rank": np.arange(n, dtype=float),
-        "rc": rc, "pr": pr, "t_a": t_a, "t_min": t_min, "t_max": t_max, "duty": duty, "s0": m.bias(duty),
-        "power": full(u.power_kw), "eta": full(u.efficiency), "omega": omega, "coupling": full(coupling),
-        "alpha": full(k.alpha), "alpha_offset": np.asarray(k.alpha_offsets or np.zeros(n), dtype=float),
-        "fallback_alpha": full(k.fallback_alpha), "psi": np.mod(phase0, m.TWO_PI), "weight": full(weight),
-        "integrated": full(a.phase == "integrated"), "spacing": full(spacing),
+        "rank": np.arange(n, dtype=float), "rc": rc, "pr": pr, "t_a": t_a, "t_min": t_min, "t_max": t_max,
+        "duty": duty, "s0": m.bias(duty), "power": full(u.power_kw), "eta": full(u.efficiency), "omega": omega,
+        "alpha_offset": np.asarray(k.alpha_offsets or np.zeros(n), dtype=float), "psi": np.mod(phase0, m.TWO_PI),
     }
-    return params, initial_state(params, cfg.model, phase0)
+    nominal_period = float(np.mean(2 * math.pi / omega))
+    settings = TclSettings(
+        model=cfg.model, n=n, coupling=coupling, alpha=k.alpha, fallback_alpha=k.fallback_alpha, weight=weight,
+        spacing=spacing, integrated=a.phase == "integrated", track=cfg.utility.track,
+        window_s=cfg.utility.window_s or nominal_period,
+    )
+    return params, settings, initial_state(params, settings, phase0)
 
 
-def initial_state(p: dict[str, np.ndarray], model: Model, phase0: np.ndarray) -> np.ndarray:
+def initial_state(p: dict[str, np.ndarray], settings: TclSettings, phase0: np.ndarray) -> np.ndarray:
     """x0: the thermal state consistent with each TCL's starting phase, so every model starts on its cycle."""
     n = phase0.shape[0]
     x0 = np.zeros((n, 5))
+    model = settings.model
     if model == "averaging":  # (3.15) at t = 0 with α_i = ψ_i + rank·α; the integrated part (aux) starts at 0
-        phase0 = np.mod(p["psi"] + p["spacing"] * p["rank"], m.TWO_PI)
+        phase0 = np.mod(p["psi"] + settings.spacing * p["rank"], m.TWO_PI)
     x0[:, T], s = m.thermostat_state_at_phase(phase0, p["rc"], p["pr"], p["t_a"], p["t_min"], p["t_max"], p["duty"])
     x0[:, S] = s if model == "thermostat" else m.switching(phase0, p["s0"])
     x0[:, PHASE] = np.mod(phase0, m.TWO_PI)

@@ -22,22 +22,21 @@ from collections.abc import Mapping
 import numpy as np
 
 from gridswarm.agents.tcl import delayc as dc
-from gridswarm.agents.tcl.params import TclParams
+from gridswarm.agents.tcl.params import TclParams, TclSettings
 from gridswarm.family import Population, Published
 
 
 class TclUtility:
     def __init__(self, cfg: TclParams, pop: Population, dt: float, mean_field: bool, load_following: bool) -> None:
+        settings = pop.settings
+        assert isinstance(settings, TclSettings)
         self.cfg = cfg
-        self.p = pop.params
         self.dt = dt
         self.mean_field = mean_field
         self.power = pop.params["power"] * pop.params["eta"]
-        self.track = cfg.utility.track
+        self.track = settings.track
         self.reference = dc.synchronized_reference(self.power, pop.params["s0"], self.track)
-        nominal_period = float(np.mean(2 * math.pi / pop.params["omega"]))
-        window_s = cfg.utility.window_s or nominal_period
-        self.window = max(1, round(window_s / dt))
+        self.window = dc.window_steps(settings.window_s, dt)
         self.history: dict[int, float] = {}
         self.trim: dict[int, float] = {0: 0.0}
         self.delayc = build_delayc(cfg, pop, dt) if load_following else None
@@ -76,6 +75,8 @@ class TclUtility:
 def build_delayc(cfg: TclParams, pop: Population, dt: float) -> dc.DelayC:
     """The map the utility inverts: the thesis's pair map, or one simulated with the population's own model."""
     ucfg, n = cfg.utility, pop.n
+    settings = pop.settings
+    assert isinstance(settings, TclSettings)
     rows = list(range(min(n, ucfg.map_n)))
     p = pop.rows(rows)
     if ucfg.map == "pair" or cfg.model == "thermostat":
@@ -90,5 +91,5 @@ def build_delayc(cfg: TclParams, pop: Population, dt: float) -> dc.DelayC:
     window = max(1, min(steps, round(period / dt)))
     # the steady state, not this run's start: every α from the same seeded random phases
     phase0 = np.random.default_rng(0).uniform(0.0, 2 * math.pi, len(rows))
-    values = dc.kuramoto_map(p, phase0, alphas, ucfg.track, n, dt, steps, window)
+    values = dc.kuramoto_map(p, settings.coupling, phase0, alphas, ucfg.track, n, dt, steps, window)
     return dc.DelayC(alphas, values, ucfg.track)

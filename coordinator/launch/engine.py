@@ -66,7 +66,7 @@ def simulate(
                 u[ch], mask[ch] = ex.inputs(k)
         else:
             u, mask = neighbour_inputs(fam, published), pop.listens
-        x = fam.step(x, u, mask, refs, pop.params, (k - 1) * dt, dt)
+        x = fam.step(x, u, mask, refs, pop.params, pop.settings, (k - 1) * dt, dt)
         traj[k if keep else 1] = x
         published = fam.fields(x, pop.params)
         if on_step:

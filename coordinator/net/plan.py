@@ -235,7 +235,7 @@ def plan(scenario: Scenario) -> NetPlan:
     if problems:
         raise NetPlanError(problems)
     notes = []
-    if rules and (any(r.channel is not None for r in rules) or getattr(fam, "physical", ())):
+    if rules and (any(r.channel is not None for r in rules) or fam.physical):
         notes.append("a real link carries every channel: its rule also impairs channels it would spare emulated")
     tag = run_tag(scenario.run.name)
     uplinks = []

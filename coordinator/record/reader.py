@@ -14,7 +14,7 @@ import io
 import os
 import struct
 from collections import defaultdict
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from fnmatch import fnmatchcase
 from pathlib import Path
@@ -45,6 +45,7 @@ __all__ = [
     "iter_messages",
     "metadata",
     "trajectories",
+    "trajectories_of",
 ]
 
 MSGPACK = "msgpack"  # message encoding of valid envelopes (MCAP registry name)
@@ -134,33 +135,52 @@ def trajectories(path: str | Path, msg_type: str, field: str) -> dict[str, Traje
     A (src, seq) heard more than once (e.g. redelivered) is one sample: the first one recorded is kept.
     Messages without the (optional) field are skipped; if none has it, that is a mistake and raises.
     """
-    rows: defaultdict[str, list[tuple[int, float, Any]]] = defaultdict(list)
-    seen_type = False
+    return trajectories_of(path, {msg_type: (field,)})[(msg_type, field)]
+
+
+def trajectories_of(
+    path: str | Path, wanted: Mapping[str, Sequence[str]]
+) -> dict[tuple[str, str], dict[str, Trajectory]]:
+    """`trajectories` of several fields of several message types (type → fields), keyed (type, field), in one
+    pass over the file. A shard's batch counts as one sample per agent it carries."""
+    rows: defaultdict[tuple[str, str], defaultdict[str, list[tuple[int, float, Any]]]] = defaultdict(
+        lambda: defaultdict(list))
+    seen: set[str] = set()
+    batched = {msg_type + BATCH_SUFFIX: msg_type for msg_type in wanted}
     for msg in iter_messages(path):
         env = msg.envelope
-        if env is not None and env.type == msg_type + BATCH_SUFFIX and field in env.body:
-            seen_type = True  # a shard's batch: one sample per carried agent
-            for agent, value in zip(env.body.get("ids", []), env.body[field], strict=False):
-                rows[agent].append((env.seq, env.t_sim, value))
+        if env is None:
             continue
-        if env is None or env.type != msg_type:
-            continue
-        seen_type = True
-        if field in env.body:
-            rows[env.src].append((env.seq, env.t_sim, env.body[field]))
-    if seen_type and not rows:
-        raise RecordingError(path, f"no {msg_type} message has a field {field!r}")
-    out: dict[str, Trajectory] = {}
-    for src, samples in rows.items():
-        seq = np.array([s[0] for s in samples], dtype=np.int64)
-        _, first = np.unique(seq, return_index=True)  # sorted unique seqs, index of first occurrence
-        try:
-            value = np.asarray([samples[i][2] for i in first], dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise RecordingError(path, f"{msg_type}.{field} of {src} is not numeric: {exc}") from None
-        t_sim = np.array([samples[i][1] for i in first], dtype=np.float64)
-        out[src] = Trajectory(seq=seq[first], t_sim=t_sim, value=value)
+        if env.type in batched:
+            base = batched[env.type]
+            for field in wanted[base]:
+                for agent, value in zip(env.body.get("ids", []), env.body.get(field, ()), strict=False):
+                    rows[(base, field)][agent].append((env.seq, env.t_sim, value))
+        elif env.type in wanted:
+            seen.add(env.type)
+            for field in wanted[env.type]:
+                if field in env.body:
+                    rows[(env.type, field)][env.src].append((env.seq, env.t_sim, env.body[field]))
+    out: dict[tuple[str, str], dict[str, Trajectory]] = {}
+    for msg_type, fields in wanted.items():
+        for field in fields:
+            by_src = rows.get((msg_type, field), {})
+            if msg_type in seen and not by_src:
+                raise RecordingError(path, f"no {msg_type} message has a field {field!r}")
+            out[(msg_type, field)] = {src: _trajectory(path, f"{msg_type}.{field} of {src}", samples)
+                                      for src, samples in by_src.items()}
     return out
+
+
+def _trajectory(path: str | Path, what: str, samples: list[tuple[int, float, Any]]) -> Trajectory:
+    seq = np.array([s[0] for s in samples], dtype=np.int64)
+    _, first = np.unique(seq, return_index=True)  # sorted unique seqs, index of first occurrence
+    try:
+        value = np.asarray([samples[i][2] for i in first], dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise RecordingError(path, f"{what} is not numeric: {exc}") from None
+    t_sim = np.array([samples[i][1] for i in first], dtype=np.float64)
+    return Trajectory(seq=seq[first], t_sim=t_sim, value=value)
 
 
 def metadata(path: str | Path) -> dict[str, dict[str, str]]:

@@ -14,7 +14,7 @@ def register(app: typer.Typer) -> None:
     def sweep(
         scenario: Annotated[Path, typer.Argument(help="scenario TOML file", exists=True, dir_okay=False)],
         grid: Annotated[list[str], typer.Option(help="axis name=v1,v2,… (delay, loss, jitter, or a dotted key)")],
-        metric: Annotated[str, typer.Option(help="the family's metric to map")] = "",
+        metric: Annotated[str, typer.Option(help="the family's metric to map (default: the family's own)")] = "",
         mode: Annotated[str, typer.Option(help="engine | lockstep | realtime")] = "engine",
         out: Annotated[Path, typer.Option("--out", "-o", help="folder for the runs, sweep.json, sweep.png")] = Path(
             "gridswarm-sweep"
@@ -26,16 +26,17 @@ def register(app: typer.Typer) -> None:
         from rich.table import Table
 
         from gridswarm.config.scenario import load_scenario
-        from gridswarm.coordinator.sweep.grid import SweepError, heat_map, parse_axis, run_grid
+        from gridswarm.coordinator.sweep.grid import SweepError, check_metric, heat_map, parse_axis, run_grid
         from gridswarm.errors import GridswarmError
         from gridswarm.family import family
 
         try:
             axes = [parse_axis(g) for g in grid]
             fam = family(load_scenario(scenario).run.family)
-            chosen = metric or getattr(fam, "default_metric", "")
+            chosen = metric or fam.default_metric
             if not chosen:
                 raise SweepError(f"family {fam.name!r} has no default metric; pass --metric")
+            check_metric(fam, chosen)  # before a progress bar or a run
             total = 1
             for a in axes:
                 total *= len(a.values)

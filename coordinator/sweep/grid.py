@@ -1,9 +1,10 @@
-"""Parameter sweeps over network impairments: every grid point is one run, its key metric read back from the
-recording, the whole grid a table and a heat map.
+"""Parameter sweeps over network impairments: every grid point is one run, its family's metrics computed from the
+series read back from its recording, the whole grid a table and a heat map of one of them.
 
 Grid axes are ``name=v1,v2,…`` with units: ``delay=0,100ms,0.25s`` (emulated constant delay on every
 communication link), ``loss=0,5%,0.1`` (Bernoulli loss), ``jitter=0,50ms`` (uniform jitter) — or any scenario
-value by its dotted path (``kuramoto.coupling=1,2,4``).
+value by its dotted path (``kuramoto.coupling=1,2,4``). Before the first point runs, the metric must be one the
+family names and every axis must change the scenario the run executes.
 """
 
 from __future__ import annotations
@@ -18,7 +19,9 @@ from typing import Any
 
 import numpy as np
 
+from gridswarm.config.scenario import Scenario, load_scenario
 from gridswarm.errors import GridswarmError
+from gridswarm.family import Family, family
 
 _UNITS = {"ms": 1e-3, "s": 1.0, "%": 1e-2, "": 1.0}
 _NET_AXES = {"delay": "delay_s", "loss": "loss", "jitter": "jitter_s"}
@@ -67,14 +70,42 @@ def overrides_for(point: dict[str, float]) -> list[str]:
     return sets
 
 
+def check_metric(fam: Family, metric: str) -> None:
+    """Refuse a metric the family does not compute, naming those it does."""
+    if not fam.metric_names:
+        raise SweepError(f"family {fam.name!r} defines no metrics to sweep")
+    if metric not in fam.metric_names:
+        raise SweepError(f"family {fam.name!r} has no metric {metric!r}; its metrics: {', '.join(fam.metric_names)}")
+
+
+def executed(scenario: Scenario) -> dict[str, Any]:
+    """What a run of ``scenario`` executes: its settings and its family's table, not tables no part reads."""
+    unread = set(scenario.model_extra or {}) - {scenario.run.family}
+    return {k: v for k, v in scenario.model_dump(mode="json").items() if k not in unread}
+
+
+def check_axes(scenario: Path, axes: list[Axis]) -> None:
+    """Refuse an axis whose values leave the executed scenario as it is (an unknown table, a misspelt key of
+    one, or values that all say the same)."""
+    base = executed(load_scenario(scenario))
+    for axis in axes:
+        variants = [executed(load_scenario(scenario, overrides_for({axis.name: v}))) for v in axis.values]
+        if all(v == base for v in variants):
+            raise SweepError(f"grid axis {axis.name!r} changes nothing in {scenario.name} (family "
+                             f"{base['run']['family']!r}); sweep delay, loss, jitter or a key of the scenario")
+        if len(variants) > 1 and all(v == variants[0] for v in variants):
+            raise SweepError(f"grid axis {axis.name!r}: every value gives the same scenario")
+
+
 def run_grid(
     scenario: Path, axes: list[Axis], mode: str, out: Path, metric: str,
     on_point: Callable[[dict[str, float]], None] | None = None,
 ) -> dict[str, Any]:
     """Run every point; returns {"axes", "metric", "values" (nested as the grid), "points"}."""
     from gridswarm.coordinator.launch.launcher import launch, resolve
-    from gridswarm.family import family
 
+    check_metric(family(load_scenario(scenario).run.family), metric)
+    check_axes(scenario, axes)
     results = []
     shape = tuple(len(a.values) for a in axes)
     grid = np.full(shape, np.nan)
@@ -84,8 +115,6 @@ def run_grid(
         resolved = resolve(scenario, mode, overrides_for(point))  # type: ignore[arg-type]
         launch(resolved, folder)
         metrics = metrics_of(family(resolved.run.family), resolved, folder)
-        if metric not in metrics:
-            raise SweepError(f"metric {metric!r} unknown; this family offers: {', '.join(sorted(metrics))}")
         grid[index] = metrics[metric]
         results.append({"point": point, "folder": str(folder), "metrics": metrics})
         if on_point:
@@ -94,12 +123,12 @@ def run_grid(
             "metric": metric, "values": grid.tolist(), "points": results}
 
 
-def metrics_of(fam: Any, scenario: Any, folder: Path) -> dict[str, float]:
-    """A family's key metrics from a run's recording (its ``metrics(scenario, mcap)`` method)."""
-    fn = getattr(fam, "metrics", None)
-    if fn is None:
-        raise SweepError(f"family {fam.name!r} defines no metrics to sweep")
-    return dict(fn(scenario, folder / "run.mcap"))
+def metrics_of(fam: Family, scenario: Scenario, folder: Path) -> dict[str, float]:
+    """The family's metrics of one run, from the series in its recording."""
+    from gridswarm.coordinator.record.series import read_series
+
+    population = fam.population(scenario)
+    return fam.metrics(read_series(folder / "run.mcap", fam, population, scenario), population)
 
 
 def heat_map(result: dict[str, Any], path: Path) -> None:

@@ -6,7 +6,7 @@ and the family's model steps all of them as rows of one array.
 Evaluation order of one step (written down once):
   1. take the tick (lockstep: the coordinator's barrier; real time: the wall-clock deadline);
   2. read inputs per channel (lockstep: every in-neighbour's value of step k−1; real time: the newest heard);
-  3. ``x ← family.step(x, inputs, refs, params, t_{k−1}, dt)`` — step 0 publishes the initial state;
+  3. ``x ← family.step(x, inputs, refs, params, settings, t_{k−1}, dt)`` — step 0 publishes the initial state;
   4. publish every channel of every agent with ``seq = k`` and ``t_sim = k·dt``.
 
 On the state board the tick brings every input with it, so the step runs in the tick's callback
@@ -247,7 +247,7 @@ class Agent:
         k, dt = tick.k, self.scenario.run.dt
         if k > 0:
             u, mask = self._inputs(k, wait_s)
-            self.x = self.family.step(self.x, u, mask, tick.refs, self.p, (k - 1) * dt, dt)
+            self.x = self.family.step(self.x, u, mask, tick.refs, self.p, self.pop.settings, (k - 1) * dt, dt)
             if not np.all(np.isfinite(self.x)):
                 raise GridswarmError(f"{', '.join(self.ids)}: state became non-finite at step {k}")
         self.restart.checkpoint(k)

@@ -15,7 +15,7 @@ from gridswarm.coordinator.attack.audit import read_log
 from gridswarm.coordinator.launch.launcher import launch, resolve
 from gridswarm.coordinator.thesis.ch2.attack import emulated
 from gridswarm.coordinator.thesis.ch2.attack_response import deviation, predicted_deviation
-from gridswarm.coordinator.thesis.ch2.metrics import Trace, read_trace
+from gridswarm.coordinator.thesis.ch2.trace import RecordedTrace, read_trace
 
 pytestmark = pytest.mark.timeout(180)
 TWO_PI = 2 * math.pi
@@ -64,7 +64,7 @@ REPLAY = ('{kind = "replay", victim = "inverter/2", channel = "cyber", field = "
           'end = 5.0}')  # 75 steps: older than the receivers' replay window
 
 
-def _inverter_runs(tmp: Path) -> dict[str, tuple[dict, Trace]]:
+def _inverter_runs(tmp: Path) -> dict[str, tuple[dict, RecordedTrace]]:
     """RADAPI (literal) under a bias on y_1 from 1 s to 5 s: unsigned in real time (at 1×, 20 ms a step, the
     forgery of seq k+1 always beats the genuine one; a lockstep run as fast as two shared cores allow makes that a
     race), signed in lockstep (with a replay too), and the engine without the attack and with the same bias

@@ -11,14 +11,14 @@ import pytest
 from support import SCENARIOS, gridswarm, summary
 
 from gridswarm.coordinator.record.reader import iter_messages
-from gridswarm.coordinator.thesis.ch2.metrics import Trace, read_trace
+from gridswarm.coordinator.thesis.ch2.trace import RecordedTrace, read_trace
 
 pytestmark = pytest.mark.timeout(180)
 
 FIELDS = ("omega", "power", "theta", "omega_sec", "gains")
 
 
-def _pair(tmp: Path, scenario: str, *sets: str) -> tuple[Trace, Trace, Path]:
+def _pair(tmp: Path, scenario: str, *sets: str) -> tuple[RecordedTrace, RecordedTrace, Path]:
     """The same scenario in the engine and in lockstep (one process per inverter)."""
     args = [a for s in sets for a in ("--set", s)]
     gridswarm("run", str(SCENARIOS / f"{scenario}.toml"), "--mode", "engine", "--out", str(tmp / "engine"), *args)

@@ -9,10 +9,18 @@ import numpy as np
 import pytest
 from support import SCENARIOS, gridswarm, summary
 
+from gridswarm.agents.tcl import metrics as cm
 from gridswarm.config.scenario import load_scenario
 from gridswarm.coordinator.launch.engine import simulate
-from gridswarm.coordinator.thesis.ch3 import metrics as cm
+from gridswarm.coordinator.record.series import read_series
 from gridswarm.family import family
+from gridswarm.series import Series
+
+
+def recorded(mcap: Path, scenario: Path, overrides: list[str] | None = None) -> Series:
+    """Every TCL field of a run's recording, agents in population order."""
+    fam = family("tcl")
+    return read_series(mcap, fam, fam.population(load_scenario(scenario, overrides)))
 
 pytestmark = pytest.mark.timeout(150)
 
@@ -33,19 +41,18 @@ def following(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 def test_lockstep_equals_the_engine_exactly(following: dict[str, Path]) -> None:
     for out in following.values():
         assert summary(out)["state"] == "done"
+    lock, eng = (recorded(following[mode] / "run.mcap", FOLLOWING) for mode in ("lockstep", "engine"))
+    assert np.array_equal(lock.t, eng.t) and len(lock.t) == 1081
     for field in FIELDS:
-        lock = cm.recorded_states(following["lockstep"] / "run.mcap", field)
-        eng = cm.recorded_states(following["engine"] / "run.mcap", field)
-        assert lock[2] == eng[2] and len(lock[2]) == 8
-        assert lock[1].shape == (1081, 8)
-        assert np.array_equal(lock[1], eng[1]), f"{field} differs between lockstep and engine"
+        assert lock("state", field).shape == (1081, 8)
+        assert np.array_equal(lock("state", field), eng("state", field)), f"{field} differs between lockstep and engine"
 
 
 def test_load_following_tracks_the_demand_and_falls_back(following: dict[str, Path]) -> None:
     """Peak of P_agg over one period, as a fraction of the synchronized peak: 1.0 → 0.5 → 0.75 → lost (→ 0.5)."""
     sc = load_scenario(FOLLOWING)
     pop = family("tcl").population(sc)
-    _, s, _ = cm.recorded_states(following["lockstep"] / "run.mcap", "s")
+    s = recorded(following["lockstep"] / "run.mcap", FOLLOWING)("state", "s")
     power = pop.params["power"] * pop.params["eta"]
     p_agg = cm.aggregate(s, power)
     window = round(1 / float(np.mean(pop.params["omega"] / (2 * np.pi))) / sc.run.dt)
@@ -70,7 +77,8 @@ def test_thousand_tcls_in_two_shard_hosts_match_the_engine(tmp_path: Path) -> No
     result = summary(out)
     assert result["state"] == "done" and len(result["agents"]) == 1000
     assert len({a["pid"] for a in result["agents"]}) == 2
-    _, s, ids = cm.recorded_states(out / "run.mcap", "s")
-    assert len(ids) == 1000
+    series = recorded(out / "run.mcap", SCENARIOS / "ch3_averaging.toml", overrides)  # from the shards' batches
+    assert len(series.ids) == 1000
     _, traj = simulate(load_scenario(SCENARIOS / "ch3_averaging.toml", overrides))
-    assert np.array_equal(s, traj[:, :, 1])
+    assert np.array_equal(series("state", "s"), traj[:, :, 1])
+    assert np.array_equal(series("state", "phase"), traj[:, :, 2])

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
+from gridswarm.agents.inverter.metrics import Trace, Window, metrics, net_gain, settling_time
 from gridswarm.coordinator.thesis.ch2.experiments import EXPERIMENTS, METRICS, table_rows
-from gridswarm.coordinator.thesis.ch2.metrics import Trace, Window, metrics, net_gain, settling_time
 
 pytestmark = pytest.mark.timeout(30)
 

@@ -8,11 +8,11 @@ import pytest
 from support import SCENARIOS
 
 from gridswarm.agents.inverter.family import FAMILY, CapiUtility
+from gridswarm.agents.inverter.metrics import FREQUENCY_BAND, SHARING_BAND, Trace, settling_time, sharing_error
 from gridswarm.agents.inverter.model import columns, disturbance
 from gridswarm.agents.inverter.network import build, kron_reduce, load_angle, susceptance_laplacian
 from gridswarm.config.scenario import load_scenario
 from gridswarm.coordinator.launch.engine import neighbour_inputs, simulate
-from gridswarm.coordinator.thesis.ch2.metrics import FREQUENCY_BAND, SHARING_BAND, Trace, settling_time, sharing_error
 from gridswarm.errors import ConfigError
 
 pytestmark = pytest.mark.timeout(90)
@@ -120,10 +120,10 @@ def test_every_row_alone_steps_to_the_same_bits_as_all_rows_at_once() -> None:
     pop = FAMILY.population(sc)
     u = neighbour_inputs(FAMILY, FAMILY.fields(pop.x0, pop.params))
     refs = {"P_load": 0.67}
-    together = FAMILY.step(pop.x0, u, pop.listens, refs, pop.params, 1.0, 0.02)
+    together = FAMILY.step(pop.x0, u, pop.listens, refs, pop.params, pop.settings, 1.0, 0.02)
     for r in range(pop.n):
         mask = {ch: a[r : r + 1] for ch, a in pop.listens.items()}
-        alone = FAMILY.step(pop.x0[r : r + 1], u, mask, refs, pop.rows([r]), 1.0, 0.02)
+        alone = FAMILY.step(pop.x0[r : r + 1], u, mask, refs, pop.rows([r]), pop.settings, 1.0, 0.02)
         assert np.array_equal(alone[0], together[r])
     assert not np.array_equal(together, pop.x0)
 

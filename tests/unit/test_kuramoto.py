@@ -29,16 +29,16 @@ def test_one_row_equals_the_batch_bit_for_bit(kuramoto: Path) -> None:
     fam = KuramotoFamily()
     pop = fam.population(sc)
     u = neighbour_inputs(fam, fam.fields(pop.x0, pop.params))
-    batch = fam.step(pop.x0, u, pop.listens, {"K": 3.0}, pop.params, 0.0, 0.01)
+    batch = fam.step(pop.x0, u, pop.listens, {"K": 3.0}, pop.params, pop.settings, 0.0, 0.01)
     listens = pop.listens["state"]
     for i in range(pop.n):
         # an agent knows only its neighbours' values; the rest of its row is zero
         row_u = {"state": {"phase": np.where(listens[i], u["state"]["phase"][0], 0.0)[None, :]}}
-        row = fam.step(pop.x0[i : i + 1], row_u, {"state": listens[i : i + 1]}, {"K": 3.0}, pop.rows([i]), 0.0,
-                       0.01)
+        row = fam.step(pop.x0[i : i + 1], row_u, {"state": listens[i : i + 1]}, {"K": 3.0}, pop.rows([i]),
+                       pop.settings, 0.0, 0.01)
         assert row[0] == batch[i]
     shard = [3, 7, 8, 20]  # a shard host steps a few rows at once: still the same bits
-    rows = fam.step(pop.x0[shard], u, {"state": listens[shard]}, {"K": 3.0}, pop.rows(shard), 0.0, 0.01)
+    rows = fam.step(pop.x0[shard], u, {"state": listens[shard]}, {"K": 3.0}, pop.rows(shard), pop.settings, 0.0, 0.01)
     assert np.array_equal(rows, batch[shard])
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -63,12 +64,13 @@ def test_utility_aggregates_and_maps_demand_to_alpha() -> None:
 
 def test_lost_signal_falls_back_to_minimum_load() -> None:
     sc = load_scenario(SCENARIOS / "ch3_ensemble.toml")
-    pop = TCL.population(sc)
-    p = pop.params
-    assert TCL.alpha({"alpha": 0.1}, p, 1) == 0.1
-    assert np.all(TCL.alpha({"utility": 0.0}, p, 1) == p["fallback_alpha"])
-    assert np.all(TCL.alpha({"utility": 0.0}, p, 2) == 2 * math.pi / 4)  # averaging: the 2π/N splay
-    assert np.all(TCL.alpha({}, p, 1) == p["alpha"])
+    kuramoto = TCL.population(sc).settings
+    assert kuramoto.model == "kuramoto" and kuramoto.fallback_alpha != kuramoto.alpha
+    averaging = replace(kuramoto, model="averaging")
+    assert TCL.alpha({"alpha": 0.1}, kuramoto) == 0.1
+    assert TCL.alpha({"utility": 0.0}, kuramoto) == kuramoto.fallback_alpha
+    assert TCL.alpha({"utility": 0.0}, averaging) == 2 * math.pi / 4  # averaging: the 2π/N splay
+    assert TCL.alpha({}, kuramoto) == kuramoto.alpha
 
 
 def test_reproduce_rows_and_figures(tmp_path: Path) -> None:

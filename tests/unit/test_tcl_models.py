@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from support import SCENARIOS
 
+from gridswarm.agents.tcl import metrics as cm
 from gridswarm.agents.tcl import models as m
 from gridswarm.agents.tcl.params import PHASE, S, UnitParams
 from gridswarm.config.scenario import load_scenario
 from gridswarm.coordinator.launch.engine import neighbour_inputs, simulate
-from gridswarm.coordinator.thesis.ch3 import metrics as cm
 from gridswarm.family import family
 
 pytestmark = pytest.mark.timeout(90)
@@ -133,12 +133,12 @@ def test_one_row_equals_the_batch_bit_for_bit(scenario: str, model: str, graph: 
     published = fam.fields(pop.x0, pop.params)
     refs = {"n_up": float(published["state"]["h"].sum()), "f_mean": float(published["state"]["f"].mean())}
     u = neighbour_inputs(fam, published)
-    batch = fam.step(pop.x0, u, pop.listens, refs, pop.params, 36.0, 18.0)
+    batch = fam.step(pop.x0, u, pop.listens, refs, pop.params, pop.settings, 36.0, 18.0)
     assert not np.array_equal(batch, pop.x0)
     for shard in ([5], [0, 7, 8, 20]):
         listens = {ch: a[shard] for ch, a in pop.listens.items()}
         # an agent knows only its neighbours' values; the rest of its row is zero
         heard = listens["state"].any(axis=0)
         mine = {ch: {f: np.where(heard, v, 0.0) for f, v in fields.items()} for ch, fields in u.items()}
-        rows = fam.step(pop.x0[shard], mine, listens, refs, pop.rows(shard), 36.0, 18.0)
+        rows = fam.step(pop.x0[shard], mine, listens, refs, pop.rows(shard), pop.settings, 36.0, 18.0)
         assert np.array_equal(rows, batch[shard])

@@ -29,7 +29,7 @@ from gridswarm.config.attack import Attack
 from gridswarm.coordinator.launch.launcher import launch, resolve
 from gridswarm.coordinator.thesis.ch2.attack_response import deviation, response
 from gridswarm.coordinator.thesis.ch2.experiments import VARIANTS
-from gridswarm.coordinator.thesis.ch2.metrics import Trace, read_trace
+from gridswarm.coordinator.thesis.ch2.trace import RecordedTrace, read_trace
 
 SCENARIO = "attack_ch2"
 CONTROLLERS = ("dapi", "radapi/literal", "radapi/fair")
@@ -43,7 +43,7 @@ def emulated(attack: Attack) -> list[str]:
     return ["attack=[]", "net.mode=emulated", f"net.links=[{rule}]"]
 
 
-def _run(out: Path, mode: str, sets: list[str]) -> tuple[dict[str, Any], Trace]:
+def _run(out: Path, mode: str, sets: list[str]) -> tuple[dict[str, Any], RecordedTrace]:
     summary = launch(resolve(scenarios.path(SCENARIO), mode, sets), out)  # type: ignore[arg-type]
     return summary, read_trace(out / "run.mcap")
 

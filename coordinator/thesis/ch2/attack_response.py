@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from gridswarm.agents.inverter.metrics import Trace, frequency_error, settling_time, sharing_error
 from gridswarm.config.attack import Attack
-from gridswarm.coordinator.thesis.ch2.metrics import Trace, frequency_error, settling_time, sharing_error
 
 RECOVERY_BAND = 0.1  # of the steady-state deviation |b| / N: "recovered" once max_i |ω_i| stays inside
 TAIL_S = 1.0  # s: the end of the attack window averaged for the deviation it reached

@@ -1,6 +1,7 @@
 """The ch. 2 experiments: which scenario, which controllers, which window — and the thesis's Tables 2.1–2.4.
 
-Each table compares RADAPI with DAPI on three metrics (`ch2_metrics`), under two readings of RADAPI:
+Each table compares RADAPI with DAPI on three metrics (`gridswarm.agents.inverter.metrics`), under two readings
+of RADAPI:
 
 - ``literal`` — (2.27) as printed: Ω̇_i = ω_0 − ω_i − Σ c_ij (Ω_i − Ω_j), i.e. an integrator time constant of 1 s,
   against DAPI (2.4) with its k_i (4 and 6 s here);
@@ -16,7 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from gridswarm.coordinator.thesis.ch2.metrics import Window, net_gain
+from gridswarm.agents.inverter.metrics import Window, net_gain
 from gridswarm.coordinator.thesis.rows import Row
 
 VARIANTS: dict[str, list[str]] = {
@@ -71,7 +72,8 @@ def _value(v: float | None) -> float | None:
 
 def table_rows(exp: Experiment, measured: dict[str, dict[str, float | None]]) -> list[Row]:
     """Every cell of one thesis table under both readings; ``measured`` maps a variant of `VARIANTS` to its
-    `ch2_metrics.metrics`. A settling time of None means it never entered its band within the window."""
+    `gridswarm.agents.inverter.metrics.metrics`. A settling time of None means it never entered its band within
+    the window."""
     rows = []
     for metric, (key, label) in METRICS.items():
         thesis_radapi, thesis_dapi, thesis_gain = exp.thesis[metric]

@@ -16,7 +16,7 @@ matplotlib.use("Agg")  # files only; never a display
 import matplotlib.pyplot as plt
 import numpy as np
 
-from gridswarm.coordinator.thesis.ch2.metrics import Trace
+from gridswarm.agents.inverter.metrics import Trace
 
 COLOURS = {"dapi": "tab:blue", "radapi/literal": "tab:red", "radapi/fair": "tab:green", "capi": "tab:purple",
            "none": "tab:gray"}

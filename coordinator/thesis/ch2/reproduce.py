@@ -17,11 +17,12 @@ import numpy as np
 
 from gridswarm import scenarios
 from gridswarm.agents.inverter.family import params_of
+from gridswarm.agents.inverter.metrics import Window, gain_decay_rate, metrics
 from gridswarm.config.scenario import load_scenario
 from gridswarm.coordinator.launch.launcher import launch, resolve
 from gridswarm.coordinator.thesis.ch2.experiments import EXPERIMENTS, FIRST_STEP, STEP_PU, VARIANTS, table_rows
 from gridswarm.coordinator.thesis.ch2.figures import figure_2_5, figure_rows, load_profile
-from gridswarm.coordinator.thesis.ch2.metrics import Trace, Window, gain_decay_rate, metrics, read_trace
+from gridswarm.coordinator.thesis.ch2.trace import RecordedTrace, read_trace
 from gridswarm.coordinator.thesis.rows import Row
 
 QUICK_DURATION = 45.0  # s: only the first load step
@@ -34,10 +35,10 @@ class Runner:
 
     def __init__(self, root: Path, quick: bool) -> None:
         self.root, self.quick = root, quick
-        self._traces: dict[tuple, Trace] = {}
+        self._traces: dict[tuple, RecordedTrace] = {}
         self.summaries: dict[tuple, dict] = {}
 
-    def trace(self, scenario: str, variant: str, mode: str = "engine", extra: tuple[str, ...] = ()) -> Trace:
+    def trace(self, scenario: str, variant: str, mode: str = "engine", extra: tuple[str, ...] = ()) -> RecordedTrace:
         key = (scenario, variant, mode, extra)
         if key not in self._traces:
             sets = [*VARIANTS[variant], *extra]

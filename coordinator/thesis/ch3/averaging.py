@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
+from gridswarm.agents.tcl import metrics as cm
 from gridswarm.agents.tcl.delayc import synchronized_reference
 from gridswarm.coordinator.thesis.ch3 import figures as fig
-from gridswarm.coordinator.thesis.ch3 import metrics as cm
 from gridswarm.coordinator.thesis.ch3.runs import HOUR, Run, engine
 from gridswarm.coordinator.thesis.rows import Row
 

@@ -7,10 +7,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from gridswarm import scenarios
+from gridswarm.agents.tcl.metrics import aggregate
 from gridswarm.agents.tcl.params import PHASE, S, T
 from gridswarm.config.scenario import Scenario, load_scenario
 from gridswarm.coordinator.launch.engine import simulate
-from gridswarm.coordinator.thesis.ch3.metrics import aggregate
 from gridswarm.family import Population
 
 HOUR = 3600.0
