@@ -15,11 +15,12 @@ Evaluation order inside a step: references → ω_i(t) and W_ij for the own rows
 `gridswarm.agents.generator.model.rk4_step` with neighbours extrapolated from their published (δ, δ̇) of the
 previous step.
 
-Metrics (`GeneratorFamily.metrics`, at the last sample): ``R_final`` the global order parameter |mean_j e^{iδ_j}|
-(thesis Fig. 4.9(b)); ``R_area_min_final`` the least of the per-area ones (each area's own synchrony: it is 1 in
-the π-state, where the global R of two areas is 0); ``inter_area_angle_final`` the largest |ψ_a − ψ_b| between
-the areas' mean phases, rad in [0, π] (π: the π-state of Fig. 4.5); ``inter_area_drift`` the largest mean
-|d(ψ_a − ψ_b)/dt| over the last tenth of the run, rad/s (0 while the areas stay locked; a tripped tie drifts).
+Metrics (`run_metrics`): ``R_final`` the global order parameter |mean_j e^{iδ_j}| at the last sample (thesis
+Fig. 4.9(b)); ``R_area_min`` the least synchronized area's own order parameter, averaged over the last tenth of
+the run (1 in the π-state, where the global R of two areas is 0); ``inter_area_angle_final`` the largest
+|ψ_a − ψ_b| between the areas' mean phases at the last sample, rad in [0, π] (π: the π-state of Fig. 4.5);
+``inter_area_drift`` the largest mean |d(ψ_a − ψ_b)/dt| over the last tenth, rad/s (0 while the areas stay
+locked; areas whose tie is tripped drift apart).
 """
 
 from __future__ import annotations
@@ -173,7 +174,7 @@ def run_metrics(series: Series, areas: Array) -> dict[str, float]:
     drift = np.abs(np.diff(np.unwrap(gaps[tail], axis=0), axis=0) / np.diff(series.t[tail])[:, None])
     return {
         "R_final": float(order_parameter(delta[-1])),
-        "R_area_min_final": float(r_area[-1].min()),
+        "R_area_min": float(r_area[tail].mean(axis=0).min()),
         "inter_area_angle_final": float(np.abs(gaps[-1]).max()),
         "inter_area_drift": float(drift.mean(axis=0).max()) if drift.size else 0.0,
     }
@@ -185,8 +186,8 @@ class GeneratorFamily(Family[GeneratorSettings]):
     coupled: ClassVar[Mapping[str, tuple[str, ...]]] = {"phys": ("delta", "omega")}
     Params: ClassVar[type[BaseModel]] = GeneratorParams
     metric_names: ClassVar[tuple[str, ...]] = (
-        "R_final", "R_area_min_final", "inter_area_angle_final", "inter_area_drift")
-    default_metric: ClassVar[str | None] = "R_area_min_final"
+        "R_final", "R_area_min", "inter_area_angle_final", "inter_area_drift")
+    default_metric: ClassVar[str | None] = "R_area_min"
 
     def population(self, scenario) -> Population:
         params = GeneratorParams.model_validate(scenario.family_params())

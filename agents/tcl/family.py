@@ -22,7 +22,8 @@ Step (one row or many, the same arithmetic — written down once):
   4. s ← H(sin φ − s_0); published: T, s, phase, f and h = H(sin φ) (the bit the Boolean coupling counts).
 
 Metrics (`gridswarm.agents.tcl.metrics.run_metrics`): the aggregate P_agg(t) = Σ P_i η_i s_i(t) against its
-reference — the demand's share of the synchronized peak (or rms) while the utility follows a ``demand``, else the
+reference — while the utility follows a ``demand``, the peak (or rms) of P_agg over its window against the
+demand's share of the synchronized one (once the window has filled under that demand); else P_agg against the
 population's mean draw Σ P_i η_i duty_i (a flat aggregate, the goal of de-synchronization). ``tracking_rms_pct``
 and ``tracking_worst_pct``: RMS and largest |tracked − reference| in % of the synchronized peak Σ P_i η_i;
 ``fluctuation_pct``: half the peak-to-peak of P_agg over the second half of the run, in % of its mean;

@@ -101,16 +101,23 @@ def dominant_frequency(s: Array, dt: float, pad: int = 8) -> float:
 def reference_track(series: Series, p: Mapping[str, Array], settings: TclSettings) -> tuple[Array, Array, Array]:
     """(what is tracked, its reference), kW per sample, and where the two are compared. While the utility follows
     a ``demand`` (a share of the synchronized peak or rms), the tracked quantity is that peak or rms of P_agg over
-    the utility's window, compared while the utility is online; else P_agg itself against the population's mean
-    draw Σ P_i η_i duty_i, at every sample."""
+    the utility's trailing window, compared while the utility is online and once the window holds only samples
+    of the demand in force (before, it still measures the previous one); else P_agg itself against the
+    population's mean draw Σ P_i η_i duty_i, at every sample."""
     power = p["power"] * p["eta"]
     p_agg = aggregate(series("state", "s"), power)
     if "demand" not in series.refs:
         return p_agg, np.full(len(p_agg), float(power @ p["duty"])), np.ones(len(p_agg), dtype=bool)
     dt = float(np.median(np.diff(series.t))) if len(series.t) > 1 else 1.0
-    tracked = window_measure(p_agg, window_steps(settings.window_s, dt), settings.track)
-    reference = series.ref("demand", np.nan) * synchronized_reference(power, p["s0"], settings.track)
-    return tracked, reference, ~np.isnan(reference) & (series.ref("utility", 1.0) != 0.0)
+    window = window_steps(settings.window_s, dt)
+    tracked = window_measure(p_agg, window, settings.track)
+    demand, online = series.ref("demand", np.nan), series.ref("utility", 1.0) != 0.0
+    reference = demand * synchronized_reference(power, p["s0"], settings.track)
+    changed = np.flatnonzero(np.diff(demand) != 0) + 1  # NaN → value counts as a change: NaN != anything
+    filled = np.ones(len(p_agg), dtype=bool)
+    for k in (0, *changed):
+        filled[k : k + window - 1] = False
+    return tracked, reference, ~np.isnan(reference) & online & filled
 
 
 def run_metrics(series: Series, p: Mapping[str, Array], settings: TclSettings) -> dict[str, float]:
