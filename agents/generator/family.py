@@ -3,7 +3,7 @@
     J_i δ̈_i = ω_i − α_i δ̇_i + Σ_{j≠i} σ_ij κ_ij k_ij sin(δ_j − δ_i − λ_ij)
 
 Each agent owns one row (δ_i, δ̇_i) and publishes it on ``phys``; the coupling k_ij sin(δ_j − δ_i) is physics
-and travels there too (DESIGN.md §1). The coordinator's references are the events of a run:
+and travels there too (physics, not communication). The coordinator's references are the events of a run:
 
 - ``tie`` — factor on every inter-area coupling (1 = normal; 0 = tie lines tripped);
 - ``contrarian_gain`` — κ across areas (default: the scenario's, 1 in the literal model);
@@ -56,7 +56,7 @@ PHYS = register(
 
 class GeneratorParams(BaseModel):
     """The ``[generator]`` table. ``system`` picks the thesis data; ``custom`` takes k, ω, areas (and λ) as
-    given, e.g. from `generator_network.import_case`."""
+    given, e.g. from `gridswarm.agents.generator.network.NetworkCase.family_table`."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 

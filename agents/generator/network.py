@@ -8,7 +8,7 @@ ANDES (PyPI ``andes``) reads the case (PSS/E ``.raw`` + ``.dyr``) and solves its
 4. Kron reduction to the internal nodes, Y = Y_gg − Y_gb Y_bb⁻¹ Y_bg.
 
 With Y_ij = G_ij + j B_ij the classical machine  M_i ω̇_i = P_m,i − P_e,i − D_i (ω_i − 1),  δ̇_i = Ω_n (ω_i − 1)
-(system per unit, Ω_n = 2π f_n) becomes exactly the Kuramoto–Sakaguchi form of `generator_model`:
+(system per unit, Ω_n = 2π f_n) becomes exactly the Kuramoto–Sakaguchi form of `gridswarm.agents.generator.model`:
 
     J_i δ̈_i = ω_i − α_i δ̇_i + Σ_j k_ij sin(δ_j − δ_i − λ_ij),
     J_i = M_i/Ω_n,  α_i = D_i/Ω_n,  k_ij = E_i E_j |Y_ij|,  ω_i = P_m,i − E_i² G_ii,  λ_ij = atan2(G_ij, B_ij).

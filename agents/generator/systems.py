@@ -1,8 +1,8 @@
 """The generator systems of thesis ch. 4 as data: Kundur's two-area four-machine cases (§4.1.3), a three-area
 six-machine system (Figure 4.4) and a two-area population of N machines (Figures 4.5–4.6).
 
-A `System` is topology and constants only (STYLE.md §3); the signed coupling W = σ κ k is formed from it by
-`generator_model.signed_coupling` with a reading's ``contrarian_gain``.
+A `System` is topology and constants only (built apart from the dynamics); the signed coupling W = σ κ k is formed
+from it by `gridswarm.agents.generator.model.signed_coupling` with a reading's ``contrarian_gain``.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Microgrid inverters as agents: droop primary control with DAPI, RADAPI or CAPI secondary control (thesis ch. 2).
 
-Channels (DESIGN.md §1–2):
+Channels:
 
 - ``phys`` — θ_i, ω_i, P_i: what the power flow couples. Every inverter on the load bus needs every other's
   angle; impairments never touch it unless a rule names it (``physical``).

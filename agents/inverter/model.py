@@ -8,10 +8,11 @@ Per inverter i, with ω measured as the deviation from ω_0 (rad/s):
     RADAPI same, with ċ_ij = −Δ_ij (c_ij − c_min) + Γ_ij (Ω_i − Ω_j)²   (2.14/2.27; c_min = c_* of 2.26)
     CAPI   Ω_i = the coordinator's broadcast (see `capi_update`); none: Ω_i held.
 
-P_i comes from `inverter_network` with the row's own angle and the neighbours' angles of the previous step,
-extrapolated along their published frequencies (θ_j + ω_j s at s into the step: without it a drooped frequency of
-1 rad/s shifts every seen angle by ω·dt and biases the power sharing by several per cent). One step is classical
-RK4 over (θ, w, Ω, c) with the disturbance, the neighbours' Ω_j and (network output) the received y_i held.
+P_i comes from `gridswarm.agents.inverter.network` with the row's own angle and the neighbours' angles of the
+previous step, extrapolated along their published frequencies (θ_j + ω_j s at s into the step: without it a drooped
+frequency of 1 rad/s shifts every seen angle by ω·dt and biases the power sharing by several per cent). One step is
+classical RK4 (`gridswarm.agents.integrate.rk4`) over (θ, w, Ω, c) with the disturbance, the neighbours' Ω_j and
+(network output) the received y_i held.
 
 State columns: θ, w, Ω, c_1…c_N, then two outputs kept for publishing: P (at the end of the step) and
 ω_out = w + d (what the inverter measures and sends).

@@ -10,7 +10,7 @@ in closed form (the branch near the inverters' angles, the stable one), and each
 
     P_i = Σ_j b_ij sin(θ_i − θ_j) + b_iL sin(θ_i − θ_L),   b_ij = E_i E_j / X_ij   (2.2).
 
-Topology is built here, apart from the dynamics (STYLE.md §3); every function is pure and vectorized over rows.
+Topology is built here, apart from the dynamics; every function is pure and vectorized over rows.
 """
 
 from __future__ import annotations

@@ -26,7 +26,7 @@ def register(app: typer.Typer) -> None:
         from rich.table import Table
 
         from gridswarm.config.scenario import load_scenario
-        from gridswarm.coordinator.sweep.grid import SweepError, check_metric, heat_map, parse_axis, run_grid
+        from gridswarm.coordinator.sweep.grid import SweepError, check_grid, heat_map, parse_axis, run_grid
         from gridswarm.errors import GridswarmError
         from gridswarm.family import family
 
@@ -36,7 +36,7 @@ def register(app: typer.Typer) -> None:
             chosen = metric or fam.default_metric
             if not chosen:
                 raise SweepError(f"family {fam.name!r} has no default metric; pass --metric")
-            check_metric(fam, chosen)  # before a progress bar or a run
+            check_grid(scenario, axes, chosen)  # before a progress bar or a run
             total = 1
             for a in axes:
                 total *= len(a.values)

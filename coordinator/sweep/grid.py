@@ -88,13 +88,22 @@ def check_axes(scenario: Path, axes: list[Axis]) -> None:
     """Refuse an axis whose values leave the executed scenario as it is (an unknown table, a misspelt key of
     one, or values that all say the same)."""
     base = executed(load_scenario(scenario))
+    own = base["run"]["family"]
     for axis in axes:
         variants = [executed(load_scenario(scenario, overrides_for({axis.name: v}))) for v in axis.values]
         if all(v == base for v in variants):
-            raise SweepError(f"grid axis {axis.name!r} changes nothing in {scenario.name} (family "
-                             f"{base['run']['family']!r}); sweep delay, loss, jitter or a key of the scenario")
+            head = axis.name.split(".")[0]
+            why = (f"no part of a {own!r} run reads a [{head}] table (its own is [{own}])"
+                   if "." in axis.name and head not in base else "sweep delay, loss, jitter or a key of the scenario")
+            raise SweepError(f"grid axis {axis.name!r} changes nothing in {scenario.name}: {why}")
         if len(variants) > 1 and all(v == variants[0] for v in variants):
             raise SweepError(f"grid axis {axis.name!r}: every value gives the same scenario")
+
+
+def check_grid(scenario: Path, axes: list[Axis], metric: str) -> None:
+    """Everything a sweep refuses, checked before its first point runs."""
+    check_metric(family(load_scenario(scenario).run.family), metric)
+    check_axes(scenario, axes)
 
 
 def run_grid(
@@ -104,8 +113,7 @@ def run_grid(
     """Run every point; returns {"axes", "metric", "values" (nested as the grid), "points"}."""
     from gridswarm.coordinator.launch.launcher import launch, resolve
 
-    check_metric(family(load_scenario(scenario).run.family), metric)
-    check_axes(scenario, axes)
+    check_grid(scenario, axes, metric)
     results = []
     shape = tuple(len(a.values) for a in axes)
     grid = np.full(shape, np.nan)

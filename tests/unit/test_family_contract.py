@@ -120,7 +120,7 @@ def test_sweep_refuses_an_unknown_metric_naming_the_familys_own() -> None:
 def test_sweep_refuses_an_axis_that_changes_nothing(kuramoto: Path) -> None:
     check_axes(kuramoto, [parse_axis("kuramoto.coupling=1,2"), parse_axis("delay=0,100ms")])
     for axis, why in (("foo=1,2", "changes nothing in kuramoto.toml"),
-                      ("inverter.c=1,2", "changes nothing"),  # another family's table: nobody reads it
+                      ("inverter.c=1,2", r"no part of a 'kuramoto' run reads a \[inverter\] table"),
                       ("kuramoto.coupling=0.5", "changes nothing"),  # the scenario's own value
                       ("kuramoto.coupling=3,3", "every value gives the same scenario")):
         with pytest.raises(SweepError, match=why):
