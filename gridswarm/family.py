@@ -124,14 +124,17 @@ class Family(ABC, Generic[S]):
 
     @abstractmethod
     def population(self, scenario: Scenario) -> Population:
-        """The N agents of ``scenario``; its ``settings`` must be of the type `step` takes."""
+        """The N agents of ``scenario`` (validated against ``Params``); its ``settings`` of the type `step` takes."""
 
     @abstractmethod
     def step(
         self, x: Array, u: Inputs, mask: Mapping[str, Array], refs: Mapping[str, float], p: Mapping[str, Array],
         settings: S, t: float, dt: float,
     ) -> Array:
-        """Next state of n rows from time ``t`` (s) over ``dt`` (s) (see the module docstring for shapes)."""
+        """Next state (n, …) of n rows from time ``t`` over ``dt`` (both s of simulated time). ``x`` (n, …) their
+        states; ``u[channel][field]`` (1, N) the newest value heard from every agent; ``mask[channel]`` (n, N)
+        True where row i listens to j and has heard it; ``refs`` the references of this step (units per family);
+        ``p[name]`` (n, …) the rows' parameters; ``settings`` the population's."""
 
     @abstractmethod
     def fields(self, x: Array, p: Mapping[str, Array]) -> Published:
