@@ -8,10 +8,11 @@ Per inverter i, with ω measured as the deviation from ω_0 (rad/s):
     RADAPI same, with ċ_ij = −Δ_ij (c_ij − c_min) + Γ_ij (Ω_i − Ω_j)²   (2.14/2.27; c_min = c_* of 2.26)
     CAPI   Ω_i = the coordinator's broadcast (see `capi_update`); none: Ω_i held.
 
-P_i comes from `inverter_network` with the row's own angle and the neighbours' angles of the previous step,
-extrapolated along their published frequencies (θ_j + ω_j s at s into the step: without it a drooped frequency of
-1 rad/s shifts every seen angle by ω·dt and biases the power sharing by several per cent). One step is classical
-RK4 over (θ, w, Ω, c) with the disturbance, the neighbours' Ω_j and (network output) the received y_i held.
+P_i comes from `gridswarm.agents.inverter.network` with the row's own angle and the neighbours' angles of the
+previous step, extrapolated along their published frequencies (θ_j + ω_j s at s into the step: without it a drooped
+frequency of 1 rad/s shifts every seen angle by ω·dt and biases the power sharing by several per cent). One step is
+classical RK4 (`gridswarm.agents.integrate.rk4`) over (θ, w, Ω, c) with the disturbance, the neighbours' Ω_j and
+(network output) the received y_i held.
 
 State columns: θ, w, Ω, c_1…c_N, then two outputs kept for publishing: P (at the end of the step) and
 ω_out = w + d (what the inverter measures and sends).
@@ -24,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gridswarm.agents.integrate import rk4
 from gridswarm.agents.inverter.network import injections, load_angle
 from gridswarm.impair import uniform
 
@@ -107,13 +109,8 @@ def rk4_step(x: Array, held: Held, law: Law, dt: float) -> Array:
     """One RK4 step of every row; θ wrapped to [−π, π), P and ω_out refreshed for publishing."""
     n_all = held.theta_all.shape[1]
     cols = columns(n_all)
-    s = x[:, : C + n_all]
-    k1 = derivative(s, held, law, 0.0)
-    k2 = derivative(s + 0.5 * dt * k1, held, law, 0.5 * dt)
-    k3 = derivative(s + 0.5 * dt * k2, held, law, 0.5 * dt)
-    k4 = derivative(s + dt * k3, held, law, dt)
+    core = rk4(lambda s, at: derivative(s, held, law, at), x[:, : C + n_all], dt)
     out = x.copy()
-    core = s + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     core[:, THETA] = np.mod(core[:, THETA] + math.pi, 2.0 * math.pi) - math.pi
     out[:, : C + n_all] = core
     out[:, cols["P"]] = power(core[:, THETA], held, law, dt)
