@@ -48,6 +48,11 @@ def coord_key(run: str, channel: str) -> str:
     return f"{ROOT}/{run}/coord/{channel}"
 
 
+def history_key(run: str) -> str:
+    """The recorder's queryable: everything it has written of the run so far (a late viewer's catch-up)."""
+    return key(run, RECORDER, "history")
+
+
 def alive_key(run: str, agent: str) -> str:
     return f"{ROOT}/{run}/alive/{agent}"
 

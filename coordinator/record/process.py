@@ -27,6 +27,7 @@ import zenoh
 
 from gridswarm import messages
 from gridswarm.config.scenario import Scenario
+from gridswarm.coordinator.record.history import HistoryServer
 from gridswarm.coordinator.record.mcap_writer import McapRecorder, RecorderWriteError
 from gridswarm.coordinator.record.metadata import run_metadata, scenario_attachment
 from gridswarm.messages import RECORDER_STATUS
@@ -163,6 +164,7 @@ def run_recorder(scenario: Scenario, out: Path) -> dict[str, Any]:
             out / "run.mcap", chunk_bytes=rec_conf.chunk_bytes, flush_s=rec_conf.flush_s,
             metadata=run_metadata(scenario), attachments=[scenario_attachment(scenario)], encoding=rec_conf.encoding,
         ) as rec,
+        HistoryServer(session, scenario.run.name, rec),  # late viewers catch up here; declared before our token
         RecorderNode(session, scenario, rec) as node,
     ):
         def stop(signum: int, frame: object) -> None:

@@ -79,7 +79,8 @@ class Coordinator:
         if self.restarts.active:
             self._declared.append(s.declare_subscriber(family_keys(run, self.family.name, "checkpoint"),
                                                        lambda smp: self.restarts.on_checkpoint(*_sample_args(smp))))
-        self.outbox = Outbox(s, run, [*CHANNELS, *(["resume"] if self.restarts.active else [])], self.credentials)
+        channels = [*CHANNELS, *(["resume"] if self.restarts.active else [])]
+        self.outbox = Outbox(s, run, channels, self.credentials, refs_at(self.scenario, 0.0))
         expected = expected_participants(self.scenario)
         self.membership = Membership(s, run, COORDINATOR, expected, self.losses.on_leave, self.losses.on_join)
         self.ready = Presence(s, run, expected, "ready", on_join=self.restarts.on_ready)

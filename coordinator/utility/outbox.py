@@ -1,8 +1,12 @@
 """What the coordinator publishes: one publisher per channel of its own, every message signed when the run
 signs, and counted per key — the counts its closing ``coord.status`` carries, that message included.
 
-Threads: the driver's only (the lockstep and real-time drives, resumes, the end). Congestion control is BLOCK:
-a lost tick or announcement would stall the run — which is why no part publishes while it holds a lock.
+References are published only when they change, so a viewer that attaches later would never see the ones in
+force: a queryable on the ``ref`` key answers with them, as a ``coord.ref`` message.
+
+Threads: the driver's (the lockstep and real-time drives, resumes, the end) puts; Zenoh's answers the query,
+reading only the one tuple the driver replaces whole. Congestion control is BLOCK: a lost tick or announcement
+would stall the run — which is why no part publishes while it holds a lock.
 """
 
 from __future__ import annotations
@@ -23,15 +27,25 @@ if TYPE_CHECKING:
 
 class Outbox:
     def __init__(self, session: zenoh.Session, run: str, channels: Iterable[str],
-                 credentials: Credentials | None) -> None:
+                 credentials: Credentials | None, refs: dict[str, float]) -> None:
+        """``refs``: the references in force before the first message that carries any (the timeline's at 0)."""
         block = zenoh.CongestionControl.BLOCK
         self._pubs = {ch: session.declare_publisher(coord_key(run, ch), congestion_control=block) for ch in channels}
         self._credentials = credentials
         self.published: Counter[str] = Counter()
+        self._refs_now: tuple[int, float, dict[str, float]] = (0, 0.0, dict(refs))  # seq, t_sim, refs
+        self._refs_query = session.declare_queryable(coord_key(run, "ref"), self._on_refs_query)
 
     def put(self, channel: str, type_: str, seq: int, t_sim: float, body: dict[str, Any]) -> None:
         self._send(channel, encode(type_, COORDINATOR, seq, t_sim, body))
         self.published[str(self._pubs[channel].key_expr)] += 1
+        if "refs" in body:  # ticks, references and events all carry the ones in force
+            self._refs_now = (seq, t_sim, dict(body["refs"]))
+
+    def _on_refs_query(self, query: zenoh.Query) -> None:
+        seq, t_sim, refs = self._refs_now
+        payload = encode(messages.REF.name, COORDINATOR, seq, t_sim, {"refs": refs})
+        query.reply(query.key_expr, payload, attachment=self._mac(payload))
 
     def status(self, state: str, agents: Iterable[str], reason: str, t_end: float) -> None:
         """The end (or abort) of the run, with this coordinator's own counts, which include this very message."""
@@ -41,11 +55,14 @@ class Outbox:
             body["reason"] = reason[:500]
         self._send("status", encode(messages.STATUS.name, COORDINATOR, 0, t_end, body))
 
+    def _mac(self, payload: bytes) -> bytes | None:
+        return self._credentials.sign(COORDINATOR, payload) if self._credentials is not None else None
+
     def _send(self, channel: str, payload: bytes) -> None:
-        mac = self._credentials.sign(COORDINATOR, payload) if self._credentials is not None else None
-        self._pubs[channel].put(payload, attachment=mac)
+        self._pubs[channel].put(payload, attachment=self._mac(payload))
 
     def undeclare(self) -> None:
+        self._refs_query.undeclare()
         for pub in self._pubs.values():
             pub.undeclare()
         self._pubs.clear()

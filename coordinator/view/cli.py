@@ -48,8 +48,11 @@ def view(
     flush_s: Annotated[float, typer.Option(help="send a batch to Rerun this often, s")] = 0.2,
     report: Annotated[Path | None, typer.Option(help="write the viewer's report (lag, backlog) as JSON")] = None,
     ready_file: Annotated[Path | None, typer.Option(help="written once subscribed, for whoever starts the run")] = None,
+    wait_start: Annotated[float, typer.Option(help="give up on a run that shows no sign of life within this many "
+                                                   "s (no coordinator, no recorder, no message)")] = 60.0,
 ) -> None:
-    """Watch a run live: subscribe to gs/<run>/** and log to Rerun (native viewer, web viewer, or .rrd)."""
+    """Watch a run live: subscribe to gs/<run>/** and log to Rerun (native viewer, web viewer, or .rrd).
+    Attached mid-run, it first shows the run so far (from the recorder), then goes live."""
     from gridswarm.config.scenario import BusConfig, load_scenario
     from gridswarm.coordinator.view.convert import agent_order, family_fields
     from gridswarm.coordinator.view.live import run_viewer
@@ -72,7 +75,8 @@ def view(
             if sink.web_url:
                 typer.echo(f"web viewer: {sink.web_url}", err=True)
             out = run_viewer(bus, run_id, sink, until_end=not (web if stay is None else stay), duration_s=duration,
-                             flush_s=flush_s, ready_file=ready_file)
+                             flush_s=flush_s, ready_file=ready_file, wait_start_s=wait_start,
+                             recording=scenario.parent / "run.mcap" if scenario else None)
     except GridswarmError as exc:
         fail(exc)
     text = json.dumps(out)
