@@ -134,9 +134,10 @@ def replay_to_zenoh(path: str | Path, bus: BusConfig, role: str = "rendezvous", 
             while time.monotonic() < deadline and not all(p.matching_status.matching for p in pubs.values()):
                 time.sleep(0.02)
             while True:
-                clock.restart()
                 t_first, t_last, last = None, None, None
-                for key, due, t_sim, payload in _timed(path, set(keys), win, playback.pace):
+                for i, (key, due, t_sim, payload) in enumerate(_timed(path, set(keys), win, playback.pace)):
+                    if i == 0:  # the clock starts with the first message, not while the file is being opened
+                        clock.restart()
                     while not stop():
                         for command in keys_in.take() if keys_in else []:
                             if command == "step":

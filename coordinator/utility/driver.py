@@ -212,6 +212,8 @@ class Coordinator:
         if self.utility is not None:
             self._drive_utility_realtime(epoch_s)
             return
+        self._sleep_until(epoch_s)  # the references in force from t = 0, so a plot of them starts where the run does
+        self.outbox.put("ref", messages.REF.name, 0, 0.0, {"refs": refs_at(self.scenario, 0.0)})
         for seq, entry in enumerate(sorted(self.scenario.timeline, key=lambda e: e.t), start=1):
             if entry.t > run.duration:
                 break

@@ -1,8 +1,9 @@
 """What the coordinator publishes: one publisher per channel of its own, every message signed when the run
 signs, and counted per key — the counts its closing ``coord.status`` carries, that message included.
 
-References are published only when they change, so a viewer that attaches later would never see the ones in
-force: a queryable on the ``ref`` key answers with them, as a ``coord.ref`` message.
+In real time, references are published at t = 0 and when they change, so a viewer that attaches later without a
+recorder to catch up from would not know the ones in force: a queryable on the ``ref`` key answers with them, as
+a ``coord.ref`` message.
 
 Threads: the driver's (the lockstep and real-time drives, resumes, the end) puts; Zenoh's answers the query,
 reading only the one tuple the driver replaces whole. Congestion control is BLOCK: a lost tick or announcement

@@ -2,9 +2,9 @@
 
 Two questions, both answered by whoever holds the answer on the bus: the recorder's history queryable (every
 message it has written, `gridswarm.coordinator.record.history`) and the coordinator's references queryable (the
-references in force now, which are published only when they change). Each is asked only when its owner's
-liveliness token is on the bus: no recorder (recording off, a run not yet started or ended) means no history,
-and the viewer goes live with what comes; a participant that is there but does not answer raises `NoAnswer`.
+references in force now, which real time publishes only at t = 0 and when they change). They are asked once a
+token of the run is on the bus: no recorder (recording off) means no history, and the viewer goes live with
+what comes; a participant that is there but does not answer raises `NoAnswer`.
 
 Live messages that arrived while the history was read are in both; `Overlap` recognises them by key and payload
 (a message's bytes are unique: they carry its source and sequence number) and lets only one copy through.

@@ -4,7 +4,7 @@ Black box, as users do it: `gridswarm run` of a 20 s real-time run, `gridswarm v
 (it attaches when its --ready-file appears, a little later still). Everything before that can only have come
 from its catch-up. The reading side is no gridswarm code: the .rrd through Rerun's own reader, the run's MCAP
 through the official mcap reader and msgpack, the coordinator's references through a plain zenoh-python query.
-A 20 Hz step keeps the run lean; the scenario's K changes at t = 2 s, before the viewer comes.
+A 20 Hz step keeps the run lean; K is published at t = 0 and raised at t = 2 s, both before the viewer comes.
 """
 
 from __future__ import annotations
@@ -125,15 +125,15 @@ def test_a_late_viewer_shows_the_run_from_t0(late: dict[str, Any]) -> None:
         assert np.allclose(t, [m["t_sim"] for m in states], atol=1e-9)
         assert np.array_equal(phase, [m["body"]["phase"] for m in states])
     t_k, k = series["/coord/refs/K"]
-    assert set(k[np.isclose(t_k, 2.0)]) == {4.0}  # the raise at t = 2 s, published once, before the viewer came
+    assert set(k[t_k == 0.0]) == {0.5} and set(k[np.isclose(t_k, 2.0)]) == {4.0}  # both before the viewer came
 
 
-def test_the_coordinator_answers_for_references_it_never_published(late: dict[str, Any]) -> None:
-    """Real time publishes references only when they change: K = 0.5 from t = 0 is in no message of the run."""
+def test_the_coordinator_answers_for_the_references_in_force(late: dict[str, Any]) -> None:
+    """Real time publishes references at t = 0 and when they change; asked at ~1 s, K is still the first one."""
     refs = late["early_refs"]
     assert refs["type"] == "coord.ref" and refs["t_sim"] == 0.0 and refs["body"]["refs"] == {"K": 0.5}
-    published = [m["body"]["refs"] for m in late["recorded"][f"gs/{late['run']}/coord/ref"]]
-    assert {"K": 0.5} not in published
+    published = [(m["t_sim"], m["body"]["refs"]) for m in late["recorded"][f"gs/{late['run']}/coord/ref"]]
+    assert published == [(0.0, {"K": 0.5}), (2.0, {"K": 4.0})]
 
 
 def test_a_viewer_on_an_ended_run_says_so_and_exits(late: dict[str, Any]) -> None:

@@ -143,7 +143,11 @@ def test_start_paused_pause_step_and_rate_from_the_terminal(recording: Path, lis
         return len(listener.heard())
 
     try:
-        read_for(2.0)
+        for _ in range(60):  # up to 30 s for the progress line: starting Python is slow on a loaded machine
+            if b"[paused ]" in screen:
+                break
+            read_for(0.5)
+        read_for(1.0)
         assert len(listener.heard()) == 0 and b"[paused ]" in screen  # nothing until space
         assert key(b"\x1b[C", 0.8) == 1  # → while paused: exactly one message
         playing = key(b" ", 1.0)
