@@ -158,6 +158,7 @@ class Converter:
         self._topics: dict[str, _Pending] = {}
         self._snaps: dict[tuple[str, str, str], Snapshot] = {}  # (family, field, "angle" | "sum")
         self._notes: list[Note] = []
+        self._refs_held: dict[str, float] = {}  # each reference's latest value
         self.links: dict[tuple[str, str], Link] = {}
         self.nodes: dict[str, None] = {}  # agents in order of appearance
         self.drops: dict[str, dict[str, int]] = {}  # agent → reason → count
@@ -249,6 +250,10 @@ class Converter:
     def _coord(self, m: Mapping[str, Any], wall: int) -> None:
         body, t = m["body"], m["t_sim"]
         for name, value in body.get("refs", {}).items():
+            held = self._refs_held.get(name)
+            if held is not None and held != value:  # a reference holds until it changes: a step, not a ramp
+                self._scalar(f"{REFS}/{name}", t, wall, held)
+            self._refs_held[name] = value
             self._scalar(f"{REFS}/{name}", t, wall, value)
         if m["type"] == messages.EVENT.name:
             self._notes.append(Note(EVENTS, t, wall, f"{body['name']}: {body['refs']}"))
