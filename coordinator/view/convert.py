@@ -249,12 +249,12 @@ class Converter:
 
     def _coord(self, m: Mapping[str, Any], wall: int) -> None:
         body, t = m["body"], m["t_sim"]
-        for name, value in body.get("refs", {}).items():
-            held = self._refs_held.get(name)
-            if held is not None and held != value:  # a reference holds until it changes: a step, not a ramp
-                self._scalar(f"{REFS}/{name}", t, wall, held)
-            self._refs_held[name] = value
+        refs = body.get("refs", {})
+        if m["type"] == messages.STATUS.name:  # the references in force hold to the run's end: plotted up to it
+            refs = self._refs_held
+        for name, value in refs.items():
             self._scalar(f"{REFS}/{name}", t, wall, value)
+        self._refs_held.update(body.get("refs", {}))
         if m["type"] == messages.EVENT.name:
             self._notes.append(Note(EVENTS, t, wall, f"{body['name']}: {body['refs']}"))
         elif m["type"] in (messages.RUN.name, messages.STATUS.name):

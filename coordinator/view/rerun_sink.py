@@ -146,6 +146,8 @@ class Sink:
         for cols in batch.scalars:
             times = _times(cols.t_sim, cols.wall_ns)
             for path, values in cols.values.items():
+                if path.startswith(f"{REFS}/"):
+                    self._held_lines(path)
                 self.rec.send_columns(path, indexes=times, columns=rr.Scalars.columns(scalars=values))
         for fr in batch.frames:
             self._unit_circle(fr.path)
@@ -167,6 +169,12 @@ class Sink:
     def _at(self, t_sim: float, wall_ns: int) -> None:
         self.rec.set_time(SIM, duration=t_sim)
         self.rec.set_time(WALL, timestamp=np.datetime64(int(wall_ns), "ns"))
+
+    def _held_lines(self, path: str) -> None:
+        """A reference holds until its next value (real time sends it only when it changes): drawn as steps."""
+        if path not in self._static:
+            self._static.add(path)
+            self.rec.log(path, rr.SeriesLines(interpolation_mode="StepAfter"), static=True)
 
     def _unit_circle(self, path: str) -> None:
         if path not in self._static:

@@ -125,8 +125,8 @@ def test_a_late_viewer_shows_the_run_from_t0(late: dict[str, Any]) -> None:
         assert np.allclose(t, [m["t_sim"] for m in states], atol=1e-9)
         assert np.array_equal(phase, [m["body"]["phase"] for m in states])
     t_k, k = series["/coord/refs/K"]
-    # both before the viewer came; drawn as a step at t = 2 s
-    assert set(k[t_k == 0.0]) == {0.5} and set(k[np.isclose(t_k, 2.0)]) == {0.5, 4.0} and set(k[t_k > 2.01]) <= {4.0}
+    assert set(k[t_k == 0.0]) == {0.5} and set(k[np.isclose(t_k, 2.0)]) == {4.0}  # both before the viewer came
+    assert t_k[-1] == pytest.approx(DURATION_S) and k[-1] == 4.0  # held to the run's end
 
 
 def test_the_coordinator_answers_for_the_references_in_force(late: dict[str, Any]) -> None:

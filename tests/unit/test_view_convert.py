@@ -104,11 +104,13 @@ def test_links_status_and_coordinator_messages_feed_the_network_panel() -> None:
     assert "kuramoto/2 → kuramoto/1" in panel and "duplicate: 3" in panel
 
 
-def test_a_changed_reference_is_drawn_as_a_step() -> None:
-    """Real time sends K at t = 0 and at its change (t = 2): held in between, so the series steps at t = 2."""
+def test_references_are_held_to_the_end_of_the_run() -> None:
+    """Real time sends K at t = 0 and at its change (t = 2); the coordinator's end (t = 4) carries it on."""
     conv = Converter()
-    refs = [{"type": "coord.ref", "seq": i, "t_sim": t, "body": {"refs": {"K": k}}}
-            for i, (t, k) in enumerate([(0.0, 0.5), (2.0, 4.0), (3.0, 4.0)])]
-    conv.add(f"gs/{RUN}/coord/ref", refs, [1, 2, 3])
-    (k,) = [c for c in conv.take().scalars if "/coord/refs/K" in c.values]
-    assert k.t_sim.tolist() == [0.0, 2.0, 2.0, 3.0] and k.values["/coord/refs/K"].tolist() == [0.5, 0.5, 4.0, 4.0]
+    conv.add(f"gs/{RUN}/coord/ref", [{"type": "coord.ref", "seq": i, "t_sim": t, "body": {"refs": {"K": k}}}
+                                     for i, (t, k) in enumerate([(0.0, 0.5), (2.0, 4.0)])], [1, 2])
+    end = {"state": "end", "published_by_key": {}, "agents": []}
+    conv.add(f"gs/{RUN}/coord/status", [{"type": "coord.status", "seq": 0, "t_sim": 4.0, "body": end}], [3])
+    k = [(t, c.values["/coord/refs/K"][i]) for c in conv.take().scalars if "/coord/refs/K" in c.values
+         for i, t in enumerate(c.t_sim)]
+    assert sorted(k) == [(0.0, 0.5), (2.0, 4.0), (4.0, 4.0)]
