@@ -21,6 +21,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from gridswarm.agents.integrate import rk4
+from gridswarm.circular import order_parameter
 from gridswarm.family import Array, Family, Inputs, Population, Published, Settings
 from gridswarm.graphs import adjacency
 from gridswarm.names import agent_id
@@ -67,11 +68,6 @@ def derivative(phi: Array, u_phase: Array, weight: Array, omega: Array, k_over_n
 def rk4_step(phi: Array, u_phase: Array, weight: Array, omega: Array, k_over_n: float, dt: float) -> Array:
     """One RK4 step of own phase with neighbour phases held; result wrapped to [0, 2π)."""
     return np.mod(rk4(lambda y, _s: derivative(y, u_phase, weight, omega, k_over_n), phi, dt), TWO_PI)
-
-
-def order_parameter(phi: Array) -> Array:
-    """R = |mean e^{iφ}| over the last axis, ∈ [0, 1]; 1 is full synchrony."""
-    return np.abs(np.exp(1j * np.asarray(phi)).mean(axis=-1))
 
 
 @dataclass(frozen=True, eq=False)

@@ -145,7 +145,7 @@ class Roll:
         self._sub.undeclare()
 
 
-# -- gridswarm runs from a benchmark (shared by peers/run.py and scale.py) ----------------------------------
+# -- gridswarm runs from a benchmark (shared by benchmarks/peers/run.py and scale.py) ----------------------------------
 READY_LINE = "agents ready after"  # the coordinator's log line just before tick 0: stepping starts
 
 

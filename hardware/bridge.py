@@ -35,7 +35,7 @@ from gridswarm.runtime.agent import Agent
 SIM_PER_BOARD_S = 3600.0  # simulated seconds per board second: a board second is a TCL hour
 STALE_S = 0.5  # wall s: an older report is not published (a hung board publishes nothing)
 TWO_PI = 2.0 * math.pi
-STATE_FIELDS = ("T", "s", "phase", "f", "h")  # what the TCL family's ``state`` needs (agents/tcl.py)
+STATE_FIELDS = ("T", "s", "phase", "f", "h")  # what the TCL family's ``state`` needs (agents/tcl/family.py)
 
 
 def tcl_bodies(report: Report, sim_per_board_s: float = SIM_PER_BOARD_S) -> list[dict[str, float]]:

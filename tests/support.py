@@ -15,7 +15,6 @@ import psutil
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
 BENCHMARKS = ROOT / "benchmarks"
-SCENARIOS = ROOT / "scenarios"
 
 
 def gridswarm(*args: str, timeout: float = 120, check: bool = True) -> subprocess.CompletedProcess[str]:

@@ -33,9 +33,10 @@ from typing import ClassVar, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from gridswarm.agents.generator.model import TWO_PI, area_order, order_parameter, rk4_step, signed_coupling, wrap
+from gridswarm.agents.generator.model import TWO_PI, area_order, rk4_step, signed_coupling, wrap
 from gridswarm.agents.generator.stability import locked_state
 from gridswarm.agents.generator.systems import System, kundur, three_area, two_population
+from gridswarm.circular import order_parameter
 from gridswarm.family import Array, Family, Inputs, Population, Published, Settings
 from gridswarm.names import agent_id
 from gridswarm.series import Series

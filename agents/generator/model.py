@@ -101,16 +101,6 @@ def mean_field_step(
     return rk4_second_order(d0, v0, acc, dt)
 
 
-def order_parameter(delta: Array, axis: int = -1) -> Array:
-    """R = |mean e^{iδ}| over ``axis`` ∈ [0, 1]; 1 is full synchrony."""
-    return np.abs(np.exp(1j * np.asarray(delta)).mean(axis=axis))
-
-
-def mean_phase(delta: Array, axis: int = -1) -> Array:
-    """ψ = arg mean e^{iδ} over ``axis``, rad."""
-    return np.angle(np.exp(1j * np.asarray(delta)).mean(axis=axis))
-
-
 def area_order(delta: Array, areas: Array) -> tuple[Array, Array]:
     """Per-area (R_a, ψ_a) of angle rows (..., N); areas are labels, sorted ascending in the output."""
     labels = np.unique(areas)

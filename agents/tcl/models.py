@@ -193,6 +193,3 @@ def aggregate_power(s: Array, power: Array, eta: Array | float = 1.0) -> Array:
     return (s * power * eta).sum(axis=-1)
 
 
-def order_parameter(phi: Array, harmonic: int = 1) -> Array:
-    """R_m = |mean_i e^{i m φ_i}| over the last axis: R_1 = 1 in synchrony; R_2 = 1 for anti-phase pairs too."""
-    return np.abs(np.exp(1j * harmonic * np.asarray(phi)).mean(axis=-1))

@@ -1,9 +1,9 @@
 """Metrics of a run computed from its recording alone — never from the memory of the run.
 
-One pass over the file (`replay_read`) gathers every envelope per key; from those come the run's counts, each
-agent's state trajectories (first copy of a repeated seq kept, seq order — as `recording.trajectories`), the
-closing reports the agents published (``agent.status``), the last link measurements (``agent.links``), the
-coordinator's references, and the family's thesis metrics:
+One pass over the file (`record.bulk`, batch-decoded) gathers every envelope per key; from those come the run's
+counts, each agent's state trajectories (first copy of a repeated seq kept, seq order — as
+`record.reader.trajectories`), the closing reports the agents published (``agent.status``), the last link
+measurements (``agent.links``), the coordinator's references, and the family's thesis metrics:
 
   * angle fields (phase, θ, δ): the order parameter R(t) = |(1/N) Σ_j e^{iθ_j}| (thesis Figs. 4.5, 4.9), its final
     value and the lock time — the first time after the last reference change from which R stays ≥ ``R_LOCK``;
@@ -22,18 +22,19 @@ from typing import Any
 import numpy as np
 
 from gridswarm import messages
+from gridswarm.circular import order_parameter
 from gridswarm.coordinator.record.bulk import decode_all, iter_batches, time_bounds
 from gridswarm.coordinator.record.reader import REJECTED_SUFFIX, metadata
 from gridswarm.coordinator.view.convert import ANGLE_FIELDS, SUM_FIELDS, agent_order
-from gridswarm.coordinator.view.snapshot import order_parameter
 from gridswarm.names import COORDINATOR, family_of, split_key
 
 R_LOCK = 0.95
 
 
 @dataclass
-class Series:
-    """One field of every agent of a family on a common step grid: ``values`` (steps, N), NaN where unheard."""
+class FieldGrid:
+    """One field of every agent of a family on a common step grid (unlike `gridswarm.series.Series`, steps some
+    agent missed are kept, as NaN): ``values`` (steps, N), NaN where unheard."""
 
     t_sim: np.ndarray
     ids: list[str]
@@ -49,7 +50,7 @@ class Recorded:
     last_ns: int
     counts: Counter[str] = field(default_factory=Counter)  # per key
     rejected: Counter[str] = field(default_factory=Counter)  # per key (payloads the recorder kept verbatim)
-    fields: dict[tuple[str, str, str], Series] = field(default_factory=dict)  # (family, channel, field)
+    fields: dict[tuple[str, str, str], FieldGrid] = field(default_factory=dict)  # (family, channel, field)
     status: dict[str, dict[str, Any]] = field(default_factory=dict)  # agent → its closing report body
     links: dict[tuple[str, str], dict[str, float]] = field(default_factory=dict)  # (src, dst) → last measurement
     refs: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)  # name → (t_sim, value)
@@ -133,7 +134,7 @@ def _fields(rec: Recorded, states: dict[tuple[str, str], list[dict[str, Any]]]) 
             for n in names:
                 grids[n][rows, j] = [m["body"].get(n, np.nan) for m in per_agent[a]]
         for n in names:
-            rec.fields[(fam, channel, n)] = Series(t_sim, agents, grids[n])
+            rec.fields[(fam, channel, n)] = FieldGrid(t_sim, agents, grids[n])
 
 
 def lock_time(t: np.ndarray, r: np.ndarray, after: float) -> float | None:

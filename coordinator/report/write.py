@@ -13,9 +13,9 @@ from typing import Any
 
 import numpy as np
 
+from gridswarm.circular import order_parameter
 from gridswarm.coordinator.report.metrics import R_LOCK, Recorded, metrics, read_recording
 from gridswarm.coordinator.view.convert import ANGLE_FIELDS, SUM_FIELDS
-from gridswarm.coordinator.view.snapshot import order_parameter
 
 MAX_LINES = 24
 

@@ -29,7 +29,8 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from gridswarm import messages
-from gridswarm.coordinator.view.snapshot import Snapshot, order_parameter
+from gridswarm.circular import order_parameter
+from gridswarm.coordinator.view.snapshot import Snapshot
 from gridswarm.names import COORDINATOR, entity_path, family_of, split_key
 
 ANGLE_FIELDS = ("phase", "theta", "delta")

@@ -84,8 +84,3 @@ class Snapshot:
         return times, frame_wall, grid
 
 
-def order_parameter(angles: np.ndarray) -> np.ndarray:
-    """R = |(1/N) Σ_j e^{iθ_j}| per row over the agents heard so far (NaN columns left out)."""
-    heard = ~np.isnan(angles)
-    z = np.where(heard, np.exp(1j * np.nan_to_num(angles)), 0).sum(axis=1)
-    return np.abs(z) / np.maximum(heard.sum(axis=1), 1)

@@ -1,6 +1,7 @@
 """The board's serial protocol (hardware/protocol.py): layout, COBS, CRC, and a decoder that takes any bytes.
 
-The firmware side is checked against the same layout in tests/test_firmware_sim.py (real frames from simavr)."""
+The firmware side is checked against the same layout in tests/hardware/test_firmware_sim.py (real frames from
+simavr)."""
 
 from __future__ import annotations
 

@@ -76,7 +76,7 @@ def test_the_documented_table_is_the_code() -> None:
 
 @pytest.fixture
 def integrated() -> None:
-    """`gridswarm run` reads GRIDSWARM_* once gridswarm/cli.py and coordinator/launcher.py take issue 9's changes."""
+    """`gridswarm run` documents the GRIDSWARM_* variables it reads (coordinator/cli.py)."""
     import typer
 
     from gridswarm.coordinator import cli

@@ -9,11 +9,10 @@ import numpy as np
 import pytest
 from support import SCENARIOS, gridswarm, summary
 
-from gridswarm.agents.kuramoto import order_parameter
+from gridswarm.circular import order_parameter
 from gridswarm.coordinator.launch.engine import simulate
 from gridswarm.coordinator.launch.launcher import launch, resolve
 from gridswarm.coordinator.report.metrics import lock_time, metrics, read_recording
-from gridswarm.coordinator.view.snapshot import order_parameter as order_parameter_rows
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -32,7 +31,7 @@ def test_order_parameter_from_the_recording_equals_the_simulated_one(engine_run:
     rec = read_recording(out / "run.mcap")
     phase = rec.fields[("kuramoto", "state", "phase")]
     assert phase.values.shape == traj.shape
-    assert np.array_equal(order_parameter_rows(phase.values), [order_parameter(row) for row in traj])
+    assert np.array_equal(order_parameter(phase.values), [order_parameter(row) for row in traj])
     m = metrics(rec)["fields"]["kuramoto.state.phase"]["order_parameter"]
     assert m["final"] == order_parameter(traj[-1]) > 0.99
     r = np.array([order_parameter(row) for row in traj])

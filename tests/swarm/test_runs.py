@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from support import SCENARIOS, gridswarm, summary
 
-from gridswarm.agents.kuramoto import order_parameter
+from gridswarm.circular import order_parameter
 from gridswarm.coordinator.record.reader import iter_messages, trajectories
 
 pytestmark = pytest.mark.timeout(180)

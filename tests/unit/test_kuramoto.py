@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gridswarm.agents.kuramoto import KuramotoFamily, derivative, order_parameter
+from gridswarm.agents.kuramoto import KuramotoFamily, derivative
+from gridswarm.circular import order_parameter
 from gridswarm.config.scenario import load_scenario
 from gridswarm.coordinator.launch.engine import neighbour_inputs, simulate
 

@@ -12,6 +12,7 @@ from support import SCENARIOS
 from gridswarm.agents.tcl import metrics as cm
 from gridswarm.agents.tcl import models as m
 from gridswarm.agents.tcl.params import PHASE, S, UnitParams
+from gridswarm.circular import order_parameter
 from gridswarm.config.scenario import load_scenario
 from gridswarm.coordinator.launch.engine import neighbour_inputs, simulate
 from gridswarm.family import family
@@ -74,7 +75,7 @@ def test_ensemble_desynchronizes_from_a_synchronized_start() -> None:
     """N = 20, ±5 % ω, α = π/2: R = |mean e^{iφ}| starts at 1 and stays below 0.2 over the last 2 h of 24 h."""
     sc = load_scenario(SCENARIOS / "ch3_population.toml", ["tcl.n=20", "run.dt=18"])
     pop, traj = simulate(sc)
-    r = m.order_parameter(traj[:, :, PHASE])
+    r = order_parameter(traj[:, :, PHASE])
     assert r[0] > 0.99
     tail = r[-round(2 * HOUR / sc.run.dt):]
     assert tail.mean() < 0.2

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from gridswarm.agents.kuramoto import order_parameter as kuramoto_r
+from gridswarm.circular import order_parameter
 from gridswarm.coordinator.view.convert import Converter, swarm_path
-from gridswarm.coordinator.view.snapshot import Snapshot, order_parameter
+from gridswarm.coordinator.view.snapshot import Snapshot
 
 pytestmark = pytest.mark.timeout(30)
 
@@ -69,7 +69,7 @@ def test_phase_frames_wait_for_complete_steps_and_carry_the_order_parameter() ->
     frames = second.frames[0]
     assert np.allclose(frames.t_sim, [0.1]) and np.allclose(frames.positions[0, :, 0], np.cos(phases[1]))
     r = next(c for c in second.scalars if swarm_path("kuramoto", "phase", "order_parameter") in c.values)
-    assert r.values[swarm_path("kuramoto", "phase", "order_parameter")][0] == pytest.approx(kuramoto_r(phases[1]))
+    assert r.values[swarm_path("kuramoto", "phase", "order_parameter")][0] == pytest.approx(order_parameter(phases[1]))
 
 
 def test_snapshot_holds_the_last_value_of_an_agent_that_skipped_a_step() -> None:
@@ -79,11 +79,6 @@ def test_snapshot_holds_the_last_value_of_an_agent_that_skipped_a_step() -> None
     times, _, grid = snap.frames(10_000, final=True)
     assert list(times) == [0.0, 1.0, 2.0]
     assert grid.tolist() == [[10.0, 20.0], [11.0, 20.0], [12.0, 22.0]]
-
-
-def test_order_parameter_matches_the_kuramoto_definition_row_by_row() -> None:
-    phi = np.random.default_rng(3).uniform(0, 6, (5, 7))
-    assert np.allclose(order_parameter(phi), [kuramoto_r(row) for row in phi])
 
 
 def test_links_status_and_coordinator_messages_feed_the_network_panel() -> None:

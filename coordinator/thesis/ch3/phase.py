@@ -11,6 +11,7 @@ import numpy as np
 from gridswarm.agents.tcl import delayc as dc
 from gridswarm.agents.tcl import metrics as cm
 from gridswarm.agents.tcl import models as m
+from gridswarm.circular import order_parameter
 from gridswarm.coordinator.thesis.ch3 import figures as fig
 from gridswarm.coordinator.thesis.ch3.runs import HOUR, Run, engine
 from gridswarm.coordinator.thesis.rows import Row
@@ -88,8 +89,8 @@ def ensemble_n4(out: Path, quick: bool) -> list[Row]:
         for seed in seeds:
             r = _ensemble(power, seed, hours)
             tail = r.tail(6)
-            r1 = float(m.order_parameter(r.phase[tail]).mean())
-            r2 = float(m.order_parameter(r.phase[tail], 2).mean())
+            r1 = float(order_parameter(r.phase[tail]).mean())
+            r2 = float(order_parameter(r.phase[tail], 2).mean())
             kinds.append(_classify(r1, r2))
             r2s.append(r2)
             peaks.append(float(r.p_agg[tail].max()))
@@ -123,7 +124,7 @@ def _coupling_sweep(quick: bool) -> list[Row]:
     rows = []
     seeds, hours = (range(1), 6) if quick else (range(2), 36)
     for k in (0.267, 1.0, 2.67):
-        r2 = [float(m.order_parameter(r.phase[r.tail(3)], 2).mean())
+        r2 = [float(order_parameter(r.phase[r.tail(3)], 2).mean())
               for r in (_ensemble(14.0, s, hours, [f"tcl.kuramoto.coupling={k}", "run.dt=3.6"]) for s in seeds)]
         rows.append(Row("§3.3.2 N = 4, α = π/2 (independent check)", f"R2 at K = {k:g} rad/h", None,
                         float(np.mean(r2)), f"dt = 3.6 s, {hours} h, {len(seeds)} start(s)", "",

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from gridswarm.agents.generator.family import GeneratorParams, build_system, initial_state
-from gridswarm.agents.generator.model import mean_phase, signed_coupling, simulate_rows
+from gridswarm.agents.generator.model import signed_coupling, simulate_rows
 from gridswarm.agents.generator.stability import Locked, jacobian, lock_budget, locked_state, oscillatory_modes
+from gridswarm.circular import mean_phase
 
 Array = np.ndarray
 WINDOW_S = 10.0  # s averaged for the steady numbers

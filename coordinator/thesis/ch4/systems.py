@@ -15,12 +15,12 @@ from gridswarm.agents.generator.family import GeneratorParams, build_system, ini
 from gridswarm.agents.generator.model import (
     area_order,
     mean_field_step,
-    order_parameter,
     signed_coupling,
     simulate_rows,
     wrap,
 )
 from gridswarm.agents.generator.stability import lock_budget
+from gridswarm.circular import order_parameter
 
 Array = np.ndarray
 
