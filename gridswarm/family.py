@@ -97,7 +97,7 @@ class Utility(Protocol):
     def refs(self, k: int, t: float, published: Published, refs: Mapping[str, float]) -> dict[str, float]:
         """References for the step from k−1 to k, given every agent's published fields of step k−1 (rows in
         population order) and the timeline's references for that step. Must be a deterministic function of the
-        boards of steps 0…k−1; it is called once per k, in order (so it may keep a window of history)."""
+        published fields of steps 0…k−1; it is called once per k, in order (so it may keep a window of history)."""
         ...
 
 

@@ -3,7 +3,7 @@
 Per channel and body field a (T, N) array — row k is the k-th sample (a step), column j the agent ``ids[j]`` in
 population order; an array field (e.g. a row of gains) is (T, N, k) — with the simulated time of every sample and
 the scenario's references in force at it. The coordinator fills one from a recording
-(`gridswarm.coordinator.record.series`); the engine can fill one from the boards it publishes (`Series.stack`).
+(`gridswarm.coordinator.record.series`); the engine can fill one from what it publishes each step (`Series.stack`).
 A metric never reads a file: it is a pure function of a `Series` and the population.
 """
 
@@ -64,13 +64,13 @@ class Series:
 
     @classmethod
     def stack(
-        cls, ids: Sequence[str], t: Sequence[float], boards: Sequence[Mapping[str, Mapping[str, Array]]],
+        cls, ids: Sequence[str], t: Sequence[float], published: Sequence[Mapping[str, Mapping[str, Array]]],
         refs: Sequence[Mapping[str, float]] = (),
     ) -> Series:
-        """From one published board per sample (channel → field → (N, …), rows in population order) and,
+        """From the fields published at each sample (channel → field → (N, …), rows in population order) and,
         optionally, the references in force at each sample."""
-        values = {ch: {f: np.stack([np.asarray(b[ch][f], dtype=float) for b in boards]) for f in fields}
-                  for ch, fields in boards[0].items()} if boards else {}
+        values = {ch: {f: np.stack([np.asarray(b[ch][f], dtype=float) for b in published]) for f in fields}
+                  for ch, fields in published[0].items()} if published else {}
         return cls(tuple(ids), np.asarray(t, dtype=float), values, ref_columns(refs))
 
 

@@ -10,7 +10,7 @@ Each step it sees every TCL's published fields of step k−1 and returns the ref
   optionally trimmed by an integral of (demand − measured) outside a dead band (the feedback of Figure 3.2).
   With ``utility = 0`` (the signal lost) no α is sent and every TCL falls back to minimizing load (§3.3.5).
 
-It keeps the history of P_agg by step, so it is a deterministic function of the boards of steps 0…k−1; the
+It keeps the history of P_agg by step, so it is a deterministic function of the fields published in steps 0…k−1; the
 engine and the coordinator each call it once per step in order, and agree exactly.
 """
 
