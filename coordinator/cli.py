@@ -1,23 +1,34 @@
-"""The ``gridswarm`` command line (typer). Heavy imports stay inside commands so agent processes start fast."""
+"""The ``gridswarm`` command line (typer). Heavy imports stay inside commands so agent processes start fast.
+
+Errors end a command through `gridswarm.coordinator.cli_errors` (one line, exit 2 or 1); long work shows progress
+through `gridswarm.coordinator.progress`. Help is plain text (no markup), so ``[[attack]]`` prints as written.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import json
 import sys
+from importlib.metadata import version
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any, Literal
 
 import typer
 
-from gridswarm.errors import GridswarmError
+from gridswarm.config.scenario import Mode
+from gridswarm.coordinator import cli_errors
+from gridswarm.coordinator.progress import SETTINGS as PROGRESS
 
+CONTEXT = {"help_option_names": ["-h", "--help"]}
 app = typer.Typer(
     help="gridswarm: multi-agent networked control over Eclipse Zenoh — one OS process per device agent.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
+    rich_markup_mode=None,
+    context_settings=CONTEXT,
 )
+_DEBUG = {"on": False}  # set by the root --debug before any command runs; read when a command fails
 
 ScenarioOpt = Annotated[
     Path | None,
@@ -31,11 +42,32 @@ OutOpt = Annotated[
     Path | None,
     typer.Option("--out", "-o", help="output folder for run.mcap and summary.json (default: $GRIDSWARM_OUT)"),
 ]
+ModeOpt = Annotated[Mode | None, typer.Option(help="engine | lockstep | realtime (default: the scenario's)")]
+ForceOpt = Annotated[bool, typer.Option("--force", help="replace the run already in the output folder")]
 
 
-def _fail(exc: BaseException, code: int = 1) -> None:
-    typer.echo(f"error: {exc}", err=True)
-    raise typer.Exit(code)
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"gridswarm {version('gridswarm')}")
+        raise typer.Exit()
+
+
+@app.callback()
+def root(
+    _version_: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                            help="print the version and exit")] = False,
+    debug: Annotated[bool, typer.Option("--debug", help="show the traceback of an error")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bars")] = False,
+) -> None:
+    """gridswarm: multi-agent networked control over Eclipse Zenoh — one OS process per device agent.
+
+    \b
+    Example:
+      gridswarm demo --out gridswarm-demo        # eight TCL agents follow the utility's demand
+      gridswarm run scenarios/kuramoto.toml --mode engine --out runs/k1
+    """
+    _DEBUG["on"] = debug
+    PROGRESS.quiet = quiet
 
 
 @app.command()
@@ -43,50 +75,87 @@ def run(
     scenario: Annotated[
         Path | None, typer.Argument(help="scenario TOML file (default: $GRIDSWARM_SCENARIO)", dir_okay=False)
     ] = None,
-    mode: Annotated[str | None, typer.Option(help="engine | lockstep | realtime (default: the scenario's)")] = None,
+    mode: ModeOpt = None,
     out: OutOpt = None,
     set_: SetOpt = None,
     timeout: Annotated[float, typer.Option(help="fail a run that has not ended after this many wall seconds")] = 600,
-    net: Annotated[str | None, typer.Option(help="none | emulated | real (default: the scenario's net.mode)")] = None,
+    net: Annotated[Literal["none", "emulated", "real"] | None,
+                   typer.Option(help="none | emulated | real (default: the scenario's net.mode)")] = None,
     view: Annotated[bool, typer.Option("--view", help="watch the run live in the Rerun viewer (spawned)")] = False,
     save_rrd: Annotated[bool, typer.Option("--save-rrd", help="save the live view as OUT/run.rrd")] = False,
+    force: ForceOpt = False,
 ) -> None:
-    """Run a scenario: every agent as its own OS process (or in-process with --mode engine)."""
+    """Run a scenario: every agent as its own OS process (or in-process with --mode engine).
+
+    \b
+    Example:
+      gridswarm run scenarios/kuramoto.toml --mode lockstep --out runs/k1
+      gridswarm run scenarios/kuramoto.toml --set kuramoto.n=16 --out runs/k16 --force
+    """
+    _run(scenario, mode, out, Path("gridswarm-run"), set_, timeout, net, view, save_rrd, force)
+
+
+def _run(scenario: Path | None, mode: str | None, out: Path | None, default_out: Path, set_: list[str] | None,
+         timeout: float, net: str | None, view: bool, save_rrd: bool, force: bool) -> dict[str, Any]:
+    """A run as `run` and `demo` make it: checked folder, progress, the summary table and the family's results."""
+    from rich.console import Console
+
     from gridswarm.config.environ import out_dir, scenario_args
     from gridswarm.coordinator.launch.launcher import launch, merge_recorder_report, resolve
+    from gridswarm.coordinator.outputs import run_folder
+    from gridswarm.coordinator.progress import progress
+    from gridswarm.coordinator.report.outcome import phase_lines, results
     from gridswarm.coordinator.report.summary_table import print_summary
+    from gridswarm.errors import GridswarmError
 
     if net is not None:
         set_ = [*(set_ or []), f"net.mode={net}"]
+    folder = out_dir(out, default_out)
+    path, overrides = scenario_args(scenario, set_)
+    resolved = resolve(path, mode, overrides)  # type: ignore[arg-type]
+    run_folder(folder, "--out", force)
+    sinks = (["--spawn"] if view else []) + (["--save", str(folder / "run.rrd")] if save_rrd else [])
+    dt, steps = resolved.run.dt, resolved.run.steps
     try:
-        out = out_dir(out, Path("gridswarm-run"))
-        path, overrides = scenario_args(scenario, set_)
-        resolved = resolve(path, mode, overrides)  # type: ignore[arg-type]
-        sinks = (["--spawn"] if view else []) + (["--save", str(out / "run.rrd")] if save_rrd else [])
-        summary = launch(resolved, out, timeout, view=sinks or None)
+        with progress(f"{resolved.run.family} · {resolved.mode}", steps) as bar:
+            summary = launch(resolved, folder, timeout, view=sinks or None,
+                             on_time=lambda t: bar.update(round(t / dt), detail=f"t = {t:.4g} s"))
     except KeyboardInterrupt:
-        with contextlib.suppress(GridswarmError):
-            merge_recorder_report(out or Path("gridswarm-run"))
+        with contextlib.suppress(GridswarmError):  # interrupted before the coordinator wrote a summary
+            merge_recorder_report(folder)
         typer.echo("interrupted; every process stopped", err=True)
         raise typer.Exit(130) from None
-    except GridswarmError as exc:
-        _fail(exc)
-    print_summary(summary, out)
+    summary |= results(resolved, folder)
+    (folder / "summary.json").write_text(json.dumps(summary, indent=2))
+    console = Console()
+    print_summary(summary, folder, console)
+    if "metrics_error" in summary:
+        console.print(f"no metrics: {summary['metrics_error']}")
+    for line in phase_lines(summary.get("metrics", {}).get("phases", [])):
+        console.print(f"  {line}", highlight=False)
+    return summary
 
 
 @app.command()
 def demo(
     out: OutOpt = None,
-    mode: Annotated[str, typer.Option(help="engine | lockstep | realtime")] = "lockstep",
+    mode: Annotated[Mode, typer.Option(help="engine | lockstep | realtime")] = "lockstep",
     set_: SetOpt = None,
+    force: ForceOpt = False,
 ) -> None:
-    """The main job on its embedded default: eight TCL agents following the utility's demand (thesis ch. 3), each its
-    own process, Zenoh peer mode on loopback (no router)."""
-    from gridswarm import scenarios
-    from gridswarm.config.environ import out_dir
+    """The main job on its embedded default (scenarios/ch3_load_following.toml): eight TCL agents, each its own
+    process over Zenoh peer mode on loopback, follow the utility's demand — 100 % → 50 % → 75 % of the synchronized
+    peak, then the utility's signal is lost (thesis ch. 3). Ends with the result phase by phase.
 
-    demo_out = out_dir(out, Path("gridswarm-demo"))
-    run(scenarios.path("ch3_load_following"), mode=mode, out=demo_out, set_=set_, timeout=300)
+    \b
+    Example:
+      gridswarm demo --out gridswarm-demo
+      gridswarm demo --mode engine --out demo-engine --force
+    """
+    from gridswarm import scenarios
+
+    _run(scenarios.path("ch3_load_following"), mode, out, Path("gridswarm-demo"), set_, 300, None, False, False,
+         force)
 
 
 @app.command()
@@ -102,14 +171,9 @@ def agent(
     from gridswarm.config.environ import load
     from gridswarm.runtime.agent import run_agent
 
-    try:
-        sc = load(scenario, set_)
-        with claimed_ids(sc, id_) as ids:  # leases held until the agents are done
-            bodies = run_agent(sc, ids)
-    except GridswarmError as exc:
-        _fail(exc)
-    except KeyboardInterrupt:
-        raise typer.Exit(130) from None
+    sc = load(scenario, set_)
+    with claimed_ids(sc, id_) as ids:  # leases held until the agents are done
+        bodies = run_agent(sc, ids)
     for agent_id, body in zip(ids, bodies, strict=True):
         typer.echo(json.dumps({"id": agent_id, **{k: body[k] for k in ("state", "published", "received", "overruns")}}))
 
@@ -125,12 +189,7 @@ def coordinator(
     from gridswarm.config.environ import load, out_dir
     from gridswarm.coordinator.utility.driver import run_coordinator
 
-    try:
-        run_coordinator(load(scenario, set_), out_dir(out, None))
-    except GridswarmError as exc:
-        _fail(exc)
-    except KeyboardInterrupt:
-        raise typer.Exit(130) from None
+    run_coordinator(load(scenario, set_), out_dir(out, None))
 
 
 @app.command()
@@ -139,10 +198,7 @@ def record(scenario: ScenarioOpt = None, out: OutOpt = None, set_: SetOpt = None
     from gridswarm.config.environ import load, out_dir
     from gridswarm.coordinator.record.process import run_recorder
 
-    try:
-        report = run_recorder(load(scenario, set_), out_dir(out, Path("gridswarm-run")))
-    except GridswarmError as exc:
-        _fail(exc)
+    report = run_recorder(load(scenario, set_), out_dir(out, Path("gridswarm-run")))
     typer.echo(json.dumps(report))
 
 
@@ -160,15 +216,12 @@ def router(
     bus = sc.bus if sc else BusConfig()
     if listen:
         bus = bus.model_copy(update={"listen": listen})
-    try:
-        guard = None
-        if sc is not None and sc.security.transport != "none":
-            from gridswarm.security.auth import router_auth
+    guard = None
+    if sc is not None and sc.security.transport != "none":
+        from gridswarm.security.auth import router_auth
 
-            guard = router_auth(sc)  # the run's logins and its access control
-        run_router(bus, guard=guard)
-    except GridswarmError as exc:
-        _fail(exc)
+        guard = router_auth(sc)  # the run's logins and its access control
+    run_router(bus, guard=guard)
 
 
 # Commands of the other parts register themselves: a module listed here defines ``register(app)`` and keeps
@@ -205,11 +258,7 @@ _register_commands()
 
 
 def main() -> None:
-    try:
-        app()
-    except GridswarmError as exc:  # pragma: no cover - typer already routes most
-        print(f"error: {exc}", file=sys.stderr)
-        sys.exit(1)
+    sys.exit(cli_errors.run(app, lambda: _DEBUG["on"]))
 
 
 if __name__ == "__main__":

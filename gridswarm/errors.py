@@ -9,29 +9,43 @@ from collections.abc import Iterable
 
 
 class GridswarmError(Exception):
-    """Base of every error gridswarm raises on purpose."""
+    """Base of every error gridswarm raises on purpose. ``exit_code`` is what the command line exits with: 1, the
+    work failed; a `UsageError` says 2, the command or its inputs are wrong."""
+
+    exit_code = 1
 
 
-class ConfigError(GridswarmError):
+class UsageError(GridswarmError):
+    """What a user gave is wrong — a flag, a file, a field — and no work was done: exit code 2. The message names
+    the culprit and what was expected."""
+
+    exit_code = 2
+
+
+class ConfigError(UsageError):
     """A scenario file or override does not validate. Each problem is (field path, what is wrong, where), where
     is ``file:line:col`` or the ``--set`` it came from (or "" if unknown); a problem may omit where."""
 
     def __init__(self, source: str, problems: Iterable[tuple[str, str] | tuple[str, str, str]]) -> None:
         self.source = source
         self.problems = [(p[0], p[1], p[2] if len(p) > 2 else "") for p in problems]
-        lines = [f"{source}: invalid scenario"]
-        lines += [f"  {where + ': ' if where else ''}{path or '<root>'}: {what}" for path, what, where in self.problems]
-        super().__init__("\n".join(lines))
+        # one problem is one line, placed (file:line:col, or the file and the --set); several: a heading, then each
+        lines = [f"{_placed(source, where)}: {path + ': ' if path else ''}{what}" for path, what, where in self.problems]
+        super().__init__(lines[0] if len(lines) == 1 else "\n  ".join([f"{source}: invalid scenario", *lines]))
 
 
-class UnknownAgentError(GridswarmError):
+def _placed(source: str, where: str) -> str:
+    return where if where.startswith(source) else f"{source}: {where}" if where else source
+
+
+class UnknownAgentError(UsageError):
     def __init__(self, agent_id: str, known: Iterable[str]) -> None:
         known = list(known)
         shown = ", ".join(known[:8]) + (" …" if len(known) > 8 else "")
         super().__init__(f"unknown agent {agent_id!r}; this scenario has: {shown}")
 
 
-class UnknownFamilyError(GridswarmError):
+class UnknownFamilyError(UsageError):
     def __init__(self, family: str, known: Iterable[str]) -> None:
         super().__init__(f"unknown device family {family!r}; known: {', '.join(sorted(known))}")
 

@@ -111,7 +111,7 @@ class Family(ABC, Generic[S]):
     Optional, with defaults: ``physical`` — channels that carry physics, not communication, so impairment rules
     that name no channel spare them (default: none); `utility` — the coordinator-side logic (default: none);
     ``metric_names`` / ``default_metric`` / `metrics` — what a run of the family is judged by (default: no
-    metrics, so a sweep refuses the family).
+    metrics, so a sweep refuses the family); `phases` — the same result phase by phase (default: none).
     """
 
     name: ClassVar[str]
@@ -148,6 +148,12 @@ class Family(ABC, Generic[S]):
         """Scalar results of one run, keyed by ``metric_names`` (units in each family's docstring), from the
         series of what its agents published; NaN where a metric has no value in this run (e.g. never settled)."""
         return {}
+
+    def phases(self, series: Series, population: Population) -> list[dict[str, Any]]:
+        """The run phase by phase (one dict per stretch of constant references, JSON-safe: None where a value
+        does not apply), for families whose result is read that way (load following); default: none. Keys with
+        a unit end in it (``_kw``, ``_pct``, ``_s``)."""
+        return []
 
 
 def check_family(fam: Family, module: str) -> None:

@@ -27,7 +27,8 @@ demand's share of the synchronized one (once the window has filled under that de
 population's mean draw Σ P_i η_i duty_i (a flat aggregate, the goal of de-synchronization). ``tracking_rms_pct``
 and ``tracking_worst_pct``: RMS and largest |tracked − reference| in % of the synchronized peak Σ P_i η_i;
 ``fluctuation_pct``: half the peak-to-peak of P_agg over the second half of the run, in % of its mean;
-``duty``: the fraction of TCL-samples ON.
+``duty``: the fraction of TCL-samples ON. Phase by phase (`gridswarm.agents.tcl.metrics.run_phases`): requested
+and delivered, tracking error, settling time, and what the fallback did once the utility's signal is lost.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ import numpy as np
 from pydantic import BaseModel
 
 from gridswarm.agents.tcl import models as m
-from gridswarm.agents.tcl.metrics import METRIC_NAMES, run_metrics
+from gridswarm.agents.tcl.metrics import METRIC_NAMES, run_metrics, run_phases
 from gridswarm.agents.tcl.params import AUX, PHASE, F, S, T, TclParams, TclSettings, build_params
 from gridswarm.agents.tcl.utility import TclUtility
 from gridswarm.family import Array, Family, Inputs, Population, Published
@@ -159,6 +160,11 @@ class TclFamily(Family[TclSettings]):
         settings = population.settings
         assert isinstance(settings, TclSettings)
         return run_metrics(series, population.params, settings)
+
+    def phases(self, series: Series, population: Population) -> list[dict[str, object]]:
+        settings = population.settings
+        assert isinstance(settings, TclSettings)
+        return run_phases(series, population.params, settings)
 
 
 FAMILY = TclFamily()

@@ -4,6 +4,8 @@ Time series are sampled every ``dt`` seconds along axis 0."""
 
 from __future__ import annotations
 
+import itertools
+import math
 from collections.abc import Mapping
 
 import numpy as np
@@ -132,3 +134,64 @@ def run_metrics(series: Series, p: Mapping[str, Array], settings: TclSettings) -
         "fluctuation_pct": fluctuation_percent(second_half),
         "duty": float(np.mean(series("state", "s"))),
     }
+
+
+SETTLE_BAND_PCT = 5.0  # settled: the tracked quantity stays within ± this % of the synchronized peak of its reference
+
+
+def settling_time(t: Array, error_pct: Array, band_pct: float) -> float:
+    """Seconds from ``t[0]`` until |error| stays ≤ ``band_pct`` to the end of the samples; NaN if it never does."""
+    outside = np.flatnonzero(np.abs(error_pct) > band_pct)
+    if outside.size == 0:
+        return 0.0
+    return float(t[outside[-1] + 1] - t[0]) if outside[-1] + 1 < len(t) else float("nan")
+
+
+def phase_bounds(*columns: Array) -> list[tuple[int, int]]:
+    """[start, end) sample ranges over which every column keeps one value (NaN counts as one value)."""
+    key = np.stack([np.nan_to_num(c, nan=-np.inf) for c in columns])
+    change = np.flatnonzero(np.any(np.diff(key, axis=1) != 0, axis=0)) + 1
+    edges = [0, *change.tolist(), key.shape[1]]
+    return list(itertools.pairwise(edges))
+
+
+def run_phases(series: Series, p: Mapping[str, Array], settings: TclSettings) -> list[dict[str, object]]:
+    """Load following phase by phase — one row per stretch of constant demand and utility state: the requested and
+    delivered tracked quantity (peak or rms of P_agg over the utility's window, kW), tracking error RMS and worst
+    (% of the synchronized peak Σ P_i η_i, compared once the window holds only this phase), settling time (s from
+    the phase's start until the error stays within ``SETTLE_BAND_PCT``; None if it never does); with the utility's
+    signal lost, what the fallback made of P_agg instead (its steady windowed peak, mean and fluctuation against
+    the population's mean draw Σ P_i η_i duty_i, the least a peak can be)."""
+    power = p["power"] * p["eta"]
+    peak = float(power.sum())
+    tracked, reference, compared = reference_track(series, p, settings)
+    if "demand" not in series.refs:
+        return []
+    p_agg = aggregate(series("state", "s"), power)
+    demand, online = series.refs["demand"], series.ref("utility", 1.0) != 0.0
+    dt = float(np.median(np.diff(series.t))) if len(series.t) > 1 else 1.0
+    window = window_steps(settings.window_s, dt)
+    rows: list[dict[str, object]] = []
+    for a, b in phase_bounds(demand, online.astype(float)):
+        t = series.t[a:b]
+        end = series.t[b] if b < len(series.t) else series.t[-1]
+        row: dict[str, object] = {"t_start_s": float(t[0]), "t_end_s": float(end)}
+        if online[a] and not np.isnan(demand[a]):
+            error = (tracked[a:b] - reference[a:b]) / peak * 100.0
+            kept = error[compared[a:b]]
+            settle = settling_time(t, error, SETTLE_BAND_PCT)
+            row |= {"phase": f"demand {demand[a]:.0%}", f"requested_{settings.track}_kw": float(reference[a]),
+                    f"delivered_{settings.track}_kw": float(np.mean(tracked[a:b][compared[a:b]])) if kept.size
+                    else None,
+                    "rms_error_pct": rms(kept) if kept.size else None,
+                    "worst_error_pct": float(np.max(np.abs(kept))) if kept.size else None,
+                    "settling_s": None if math.isnan(settle) else settle}
+        else:
+            steady = slice(a + min(window - 1, b - a - 1), b)  # the window holds only this phase
+            row |= {"phase": "utility signal lost" if not online[a] else "no demand",
+                    "fallback": "minimizing load (α = 2π/N)" if not online[a] else None,
+                    f"{settings.track}_kw": float(np.max(tracked[steady])),
+                    "mean_kw": float(np.mean(p_agg[a:b])), "mean_draw_kw": float(power @ p["duty"]),
+                    "fluctuation_pct": fluctuation_percent(p_agg[a:b])}
+        rows.append(row)
+    return rows

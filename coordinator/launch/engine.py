@@ -74,8 +74,9 @@ def simulate(
     return pop, traj
 
 
-def run_engine(scenario: Scenario, out: Path) -> dict[str, Any]:
-    """Engine run writing ``out/run.mcap`` and ``out/summary.json``."""
+def run_engine(scenario: Scenario, out: Path, on_time: Callable[[float], None] | None = None) -> dict[str, Any]:
+    """Engine run writing ``out/run.mcap`` and ``out/summary.json``; ``on_time`` is told each step's simulated
+    time (s)."""
     out.mkdir(parents=True, exist_ok=True)
     fam = family(scenario.run.family)
     pop = fam.population(scenario)
@@ -95,6 +96,8 @@ def run_engine(scenario: Scenario, out: Path) -> dict[str, Any]:
                 type_ = fam.channels[ch].name
                 for a, k_a, body in zip(pop.ids, keys[ch], bodies(fields), strict=True):
                     rec.add(k_a, encode(type_, a, k, k * dt, body, t_pub=now), now)
+            if on_time is not None:
+                on_time(k * dt)
 
         simulate(scenario, record)
         stats = rec.stats()

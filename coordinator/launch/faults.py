@@ -142,10 +142,15 @@ class Faults:
         self._later: list[tuple[float, Callable[[], None]]] = []  # (monotonic s, undo: thaw, router back)
         self._frozen: list[Child] = []
 
-    def start(self) -> None:
-        """Before the coordinator starts: the observer must hear its announcement."""
-        if self.plan:
+    def start(self, watch: bool = False) -> None:
+        """Before the coordinator starts: the observer must hear its announcement. ``watch``: open it even without
+        a schedule, for whoever shows the run's progress (not on a real network, where it cannot hear)."""
+        if self.plan or (watch and self.swarm.scenario.net.mode != "real"):
             self.time = SimTime(self.swarm.scenario)
+
+    def now(self) -> float | None:
+        """Simulated s as the observer last heard it; None before the run started or without an observer."""
+        return self.time.now() if self.time is not None else None
 
     def respawn(self, child: Child, code: int) -> Child | None:
         """Start a badly exited agent process again; None when the policy is not restart or it has used up its
@@ -170,7 +175,7 @@ class Faults:
         for item in [i for i in self._later if i[0] <= now]:
             self._later.remove(item)
             item[1]()
-        t = self.time.now() if self.time is not None else None
+        t = self.now()
         while t is not None and len(self.fired) < len(self.plan) and self.plan[len(self.fired)].t <= t:
             self._fire(self.plan[len(self.fired)], t)
 

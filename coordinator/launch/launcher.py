@@ -15,6 +15,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -77,11 +78,12 @@ class Swarm:
     """The children of one distributed run."""
 
     def __init__(self, scenario: Scenario, out: Path, net: RealNetwork | None = None,
-                 view: list[str] | None = None) -> None:
+                 view: list[str] | None = None, on_time: Callable[[float], None] | None = None) -> None:
         self.scenario = scenario
         self.out = out
         self.net = net  # --net real: every child runs in its network namespace
         self.view = view  # `gridswarm view` sink arguments (--spawn, --save FILE …); None: no live viewer
+        self.on_time = on_time  # told the simulated time from the supervision loop (progress); None: nobody asks
         self.children: list[Child] = []
         self.faults = Faults(self)  # respawns (on_agent_lost = "restart") and faults.schedule
         (out / "logs").mkdir(parents=True, exist_ok=True)
@@ -115,7 +117,7 @@ class Swarm:
             ready.unlink(missing_ok=True)  # left by an earlier run into the same folder
             viewer = self.spawn("viewer", "view", "--scenario", scen, "--ready-file", str(ready), *self.view)
             wait_file(viewer, ready, sc.timing.join_timeout_s)
-        self.faults.start()  # its observer hears the coordinator from the announcement on
+        self.faults.start(watch=self.on_time is not None)  # its observer hears the coordinator from the start
         self.spawn("coordinator", "coordinator", "--scenario", scen, "--out", str(self.out))
         if sc.record.enabled:
             self.spawn("recorder", "record", "--scenario", scen, "--out", str(self.out))
@@ -142,6 +144,8 @@ class Swarm:
         core_done_at: float | None = None
         while True:
             self.faults.poll()  # scheduled faults that are due
+            if self.on_time is not None and (t := self.faults.now()) is not None:
+                self.on_time(t)
             for child in list(waited):
                 code = child.proc.poll()
                 if code is not None and code != 0:
@@ -224,8 +228,10 @@ def merge_recorder_report(out: Path) -> dict[str, Any]:
     return summary
 
 
-def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0, view: list[str] | None = None) -> dict[str, Any]:
-    """Run a resolved scenario in its mode; returns the summary (also in ``out/summary.json``).
+def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0, view: list[str] | None = None,
+           on_time: Callable[[float], None] | None = None) -> dict[str, Any]:
+    """Run a resolved scenario in its mode; returns the summary (also in ``out/summary.json``). ``on_time`` is told
+    the simulated time (s) as the run advances, for a progress bar.
 
     ``view``: `gridswarm view` sink arguments (``--spawn``, ``--save FILE`` …) to watch the run live. An engine
     run has no bus to watch, so its recording is replayed into the same sinks once it is written.
@@ -244,7 +250,7 @@ def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0, view: list[s
         from gridswarm.coordinator.launch.engine import run_engine
 
         (out / "scenario.toml").write_text(scenario.text)
-        summary = run_engine(scenario, out)
+        summary = run_engine(scenario, out, on_time)
         if view is not None:
             subprocess.run(gridswarm_command("replay", str(out / "run.mcap"), *view), check=False)
         return summary
@@ -254,7 +260,7 @@ def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0, view: list[s
 
         net = real_network(scenario, out)  # torn down on every exit, SIGINT included
     with net as network:
-        swarm = Swarm(scenario, out, network, view)
+        swarm = Swarm(scenario, out, network, view, on_time)
         try:
             swarm.start()
             swarm.supervise(timeout_s)

@@ -30,17 +30,19 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import MCAP0_MAGIC
 
 from gridswarm.batch import BATCH_SUFFIX
-from gridswarm.errors import GridswarmError
+from gridswarm.errors import GridswarmError, UsageError
 from gridswarm.wire import Envelope
 
 __all__ = [
     "MSGPACK",
     "RAW",
     "REJECTED_SUFFIX",
+    "NotARecordingError",
     "RecordedMessage",
     "RecordingError",
     "Trajectory",
     "attachments",
+    "checked_recording",
     "is_complete",
     "iter_messages",
     "metadata",
@@ -62,6 +64,24 @@ class RecordingError(GridswarmError):
     def __init__(self, path: str | Path, what: str) -> None:
         self.path = str(path)
         super().__init__(f"{path}: {what}")
+
+
+class NotARecordingError(RecordingError, UsageError):
+    """A file given to read is no recording, or one with nothing in it: the user named the wrong file."""
+
+
+def checked_recording(path: Path) -> Path:
+    """``path`` if it is an MCAP file holding at least one message (commands that read one refuse anything else,
+    rather than report, replay or recover nothing)."""
+    with open(path, "rb") as f:
+        head = f.read(len(MCAP0_MAGIC))
+    if not head:
+        raise NotARecordingError(path, "is empty (0 bytes); expected a recording such as OUT/run.mcap")
+    if head != MCAP0_MAGIC:
+        raise NotARecordingError(path, "not an MCAP file")
+    if next(iter_messages(path), None) is None:
+        raise NotARecordingError(path, "holds no messages")
+    return path
 
 
 @dataclass(frozen=True, slots=True)
@@ -242,7 +262,7 @@ def scan_records(path: str | Path) -> Iterator[McapRecord]:
         if size < len(MCAP0_MAGIC):  # killed before the magic was out
             if MCAP0_MAGIC.startswith(f.read()):
                 return
-            raise RecordingError(path, "not an MCAP file")
+            raise NotARecordingError(path, "not an MCAP file")
         end = _whole_records_end(f, size)
         f.seek(0)
         prefix = _Prefix(f, end)

@@ -15,10 +15,8 @@ from gridswarm.coordinator.view.cli import (
     SpawnOpt,
     WebOpt,
     WebPortOpt,
-    fail,
     rerun_target,
 )
-from gridswarm.errors import GridswarmError
 
 McapArg = Annotated[Path, typer.Argument(help="a recording (run.mcap)", exists=True, dir_okay=False)]
 KeysOpt = Annotated[str | None, typer.Option("--keys", help="only keys this Zenoh key expression includes")]
@@ -38,25 +36,30 @@ def replay(
     zenoh_connect: Annotated[str | None, typer.Option(help="--zenoh: connect here instead of listening")] = None,
     wait: Annotated[float, typer.Option(help="--zenoh: wait this long for subscribers, s")] = 5.0,
 ) -> None:
-    """Replay a recording into Rerun (batched, the live viewer's conversion) or back onto Zenoh in time."""
+    """Replay a recording into Rerun (batched, the live viewer's conversion) or back onto Zenoh in time.
+
+    \b
+    Example:
+      gridswarm replay runs/k1/run.mcap --save k1.rrd
+      gridswarm replay runs/k1/run.mcap --zenoh --rate 2 --start 10 --end 20
+    """
     from gridswarm.config.scenario import BusConfig
+    from gridswarm.coordinator.outputs import writable_file
+    from gridswarm.coordinator.record.reader import checked_recording
     from gridswarm.coordinator.replay.play import describe, replay_to_rerun, replay_to_zenoh, window
 
-    try:
-        win = window(mcap, start, end, keys)
-        if zenoh_:
-            bus = BusConfig(rendezvous=zenoh_connect or listen)
-            run = describe(mcap)
-            typer.echo(f"watch with: gridswarm view --run {run.run_id} --family {run.family} "
-                       f"--endpoint {zenoh_connect or listen}", err=True)
-            out = replay_to_zenoh(mcap, bus, "member" if zenoh_connect else "rendezvous", win, rate, loop, wait)
-        else:
-            out = replay_to_rerun(mcap, rerun_target(save, web, connect, spawn, grpc_port, web_port), win,
-                                  then=_serve_until_interrupted if web else None)
-    except GridswarmError as exc:
-        fail(exc)
-    except KeyboardInterrupt:
-        raise typer.Exit(130) from None
+    win = window(checked_recording(mcap), start, end, keys)
+    if save is not None:
+        writable_file(save, "--save")
+    if zenoh_:
+        bus = BusConfig(rendezvous=zenoh_connect or listen)
+        run = describe(mcap)
+        typer.echo(f"watch with: gridswarm view --run {run.run_id} --family {run.family} "
+                   f"--endpoint {zenoh_connect or listen}", err=True)
+        out = replay_to_zenoh(mcap, bus, "member" if zenoh_connect else "rendezvous", win, rate, loop, wait)
+    else:
+        out = replay_to_rerun(mcap, rerun_target(save, web, connect, spawn, grpc_port, web_port), win,
+                              then=_serve_until_interrupted if web else None)
     typer.echo(json.dumps(out))
 
 

@@ -28,7 +28,7 @@ from gridswarm.coordinator.record.bulk import (
 from gridswarm.coordinator.record.columns import state_columns
 from gridswarm.coordinator.record.reader import REJECTED_SUFFIX, iter_messages, metadata
 from gridswarm.coordinator.view.convert import Converter, agent_order, family_fields
-from gridswarm.errors import GridswarmError
+from gridswarm.errors import GridswarmError, UsageError
 from gridswarm.names import family_of, split_key
 
 if TYPE_CHECKING:
@@ -59,10 +59,15 @@ def describe(path: str | Path) -> Described:
 
 def window(path: str | Path, start_s: float | None = None, end_s: float | None = None,
            keys: str | None = None) -> Window:
-    """Offsets (s from the first recorded message) → log-time bounds."""
+    """Offsets (s from the first recorded message) → log-time bounds; a window that holds nothing is refused."""
     if start_s is None and end_s is None:
         return Window(keys)
-    first, _ = time_bounds(path)
+    first, last = time_bounds(path)
+    span = (last - first) / 1e9
+    if start_s is not None and not 0 <= start_s < span:
+        raise UsageError(f"--start {start_s:g}: expected an offset in [0, {span:.3g}) s, the span of {path}")
+    if end_s is not None and end_s <= (start_s or 0.0):
+        raise UsageError(f"--end {end_s:g}: expected an offset after --start ({start_s or 0.0:g} s)")
     return Window(keys, None if start_s is None else first + round(start_s * 1e9),
                   None if end_s is None else first + round(end_s * 1e9))
 

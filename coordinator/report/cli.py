@@ -8,14 +8,7 @@ from typing import Annotated
 
 import typer
 
-from gridswarm.errors import GridswarmError
-
 McapArg = Annotated[Path, typer.Argument(help="a recording (run.mcap)", exists=True, dir_okay=False)]
-
-
-def _fail(exc: BaseException) -> None:
-    typer.echo(f"error: {exc}", err=True)
-    raise typer.Exit(1)
 
 
 def report(
@@ -23,13 +16,19 @@ def report(
     out: Annotated[Path, typer.Option("--out", "-o", help="folder for report.md, report.json and the plots")],
     json_: Annotated[bool, typer.Option("--json", help="print the metrics as JSON")] = False,
 ) -> None:
-    """Metrics, tables and plots computed from the recording alone."""
+    """Metrics, tables and plots computed from the recording alone: the family's result (phase by phase where
+    it has phases, e.g. demand against delivered power for TCLs), one quantity per figure with its unit.
+
+    \b
+    Example:
+      gridswarm report gridswarm-demo/run.mcap -o gridswarm-demo/report
+    """
+    from gridswarm.coordinator.outputs import writable_dir
+    from gridswarm.coordinator.record.reader import checked_recording
     from gridswarm.coordinator.report.write import write_report
 
-    try:
-        metrics = write_report(mcap, out)
-    except GridswarmError as exc:
-        _fail(exc)
+    checked_recording(mcap)
+    metrics = write_report(mcap, writable_dir(out, "--out"))
     typer.echo(json.dumps(metrics, indent=2) if json_ else f"{out / 'report.md'}")
 
 
@@ -37,13 +36,16 @@ def info(
     mcap: McapArg,
     json_: Annotated[bool, typer.Option("--json", help="print as JSON")] = False,
 ) -> None:
-    """Agents, channels, counts, duration and scenario of a recording."""
+    """Agents, channels, counts, duration and scenario of a recording.
+
+    \b
+    Example:
+      gridswarm info gridswarm-demo/run.mcap
+    """
+    from gridswarm.coordinator.record.reader import checked_recording
     from gridswarm.coordinator.report.info import format_info, recording_info
 
-    try:
-        data = recording_info(mcap)
-    except GridswarmError as exc:
-        _fail(exc)
+    data = recording_info(checked_recording(mcap))
     typer.echo(json.dumps(data, indent=2) if json_ else format_info(data))
 
 

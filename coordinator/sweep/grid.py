@@ -20,15 +20,16 @@ from typing import Any
 import numpy as np
 
 from gridswarm.config.scenario import Scenario, load_scenario
-from gridswarm.errors import GridswarmError
+from gridswarm.coordinator.report.outcome import metrics_of
+from gridswarm.errors import UsageError
 from gridswarm.family import Family, family
 
 _UNITS = {"ms": 1e-3, "s": 1.0, "%": 1e-2, "": 1.0}
 _NET_AXES = {"delay": "delay_s", "loss": "loss", "jitter": "jitter_s"}
 
 
-class SweepError(GridswarmError):
-    pass
+class SweepError(UsageError):
+    """A grid that cannot run as asked (an axis, a metric): refused before its first point."""
 
 
 @dataclass(frozen=True)
@@ -102,6 +103,8 @@ def check_axes(scenario: Path, axes: list[Axis]) -> None:
 
 def check_grid(scenario: Path, axes: list[Axis], metric: str) -> None:
     """Everything a sweep refuses, checked before its first point runs."""
+    if not 1 <= len(axes) <= 2:
+        raise SweepError(f"--grid given {len(axes)} times: a sweep maps one or two axes")
     check_metric(family(load_scenario(scenario).run.family), metric)
     check_axes(scenario, axes)
 
@@ -129,14 +132,6 @@ def run_grid(
             on_point(point)
     return {"axes": [{"name": a.name, "values": list(a.values), "labels": list(a.labels)} for a in axes],
             "metric": metric, "values": grid.tolist(), "points": results}
-
-
-def metrics_of(fam: Family, scenario: Scenario, folder: Path) -> dict[str, float]:
-    """The family's metrics of one run, from the series in its recording."""
-    from gridswarm.coordinator.record.series import read_series
-
-    population = fam.population(scenario)
-    return fam.metrics(read_series(folder / "run.mcap", fam, population, scenario), population)
 
 
 def heat_map(result: dict[str, Any], path: Path) -> None:

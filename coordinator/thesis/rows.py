@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 from rich.console import Console
@@ -23,6 +24,10 @@ class Row:
 
     def as_dict(self) -> dict[str, object]:
         return asdict(self)
+
+
+# One experiment of a chapter, named as a progress bar shows it: (name, the function that runs it).
+Experiment = tuple[str, Callable[[], list["Row"]]]
 
 
 def _fmt(v: float | str | None) -> str:

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, NoReturn
 
 import typer
 
@@ -21,9 +21,9 @@ GrpcPortOpt = Annotated[int, typer.Option(help="Rerun gRPC port (--web, --spawn)
 WebPortOpt = Annotated[int, typer.Option(help="HTTP port of the web viewer (--web)")]
 
 
-def fail(exc: BaseException) -> None:
-    typer.echo(f"error: {exc}", err=True)
-    raise typer.Exit(1)
+def fail(exc: GridswarmError) -> NoReturn:
+    """Hand the error to the command line's one error path (`gridswarm.coordinator.cli_errors`)."""
+    raise exc
 
 
 def rerun_target(save: Path | None, web: bool, connect: str | None, spawn: bool, grpc_port: int, web_port: int):
@@ -47,7 +47,12 @@ def view(
     report: Annotated[Path | None, typer.Option(help="write the viewer's report (lag, backlog) as JSON")] = None,
     ready_file: Annotated[Path | None, typer.Option(help="written once subscribed, for whoever starts the run")] = None,
 ) -> None:
-    """Watch a run live: subscribe to gs/<run>/** and log to Rerun (native viewer, web viewer, or .rrd)."""
+    """Watch a run live: subscribe to gs/<run>/** and log to Rerun (native viewer, web viewer, or .rrd).
+
+    \b
+    Example:
+      gridswarm view -s runs/k1/scenario.toml --web
+    """
     from gridswarm.config.scenario import BusConfig, load_scenario
     from gridswarm.coordinator.view.convert import agent_order, family_fields
     from gridswarm.coordinator.view.live import run_viewer

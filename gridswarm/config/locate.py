@@ -63,7 +63,7 @@ def placed(error: ConfigError, text: str, overrides: Sequence[str] = ()) -> Conf
 def _override_of(path: str, overrides: Sequence[str]) -> str | None:
     for assignment in reversed(overrides):
         key = assignment.partition("=")[0].strip()
-        if path == key or path.startswith(key + "."):
+        if path == key or path.startswith(key + ".") or key.startswith(path + "."):  # it wrote the field or into it
             return f"--set {assignment}"
     return None
 

@@ -7,6 +7,7 @@ model under a table of its name (``[kuramoto]``), validated here too.
 
 from __future__ import annotations
 
+import difflib
 import math
 import re
 import tomllib
@@ -270,12 +271,14 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<memory>", text: str
         scenario = Scenario.model_validate({**data, "source": source, "text": text})
     except ValidationError as exc:
         raise ConfigError(source, _problems(exc)) from None
-    from gridswarm.family import family  # families validate their own table
+    from gridswarm.family import families, family  # families validate their own table
 
     try:
         fam = family(scenario.run.family)
     except UnknownFamilyError as exc:
         raise ConfigError(source, [("run.family", str(exc))]) from None
+    if unread := unknown_sections(scenario, families()):
+        raise ConfigError(source, unread)
     table = (scenario.model_extra or {}).get(scenario.run.family, {})
     if not isinstance(table, dict):
         raise ConfigError(source, [(scenario.run.family, f"must be a table of parameters (got {table!r})")])
@@ -284,6 +287,24 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<memory>", text: str
     except ValidationError as exc:
         raise ConfigError(source, _problems(exc, prefix=f"{scenario.run.family}.")) from None
     return scenario
+
+
+def unknown_sections(scenario: Scenario, family_names: list[str]) -> list[tuple[str, str]]:
+    """(section, why) for every top-level table no part of the run reads — a misspelt one would otherwise leave its
+    values unused and the run on defaults — with the nearest known name when one is close (difflib)."""
+    own = scenario.run.family
+    known = [*(f for f in Scenario.model_fields if f not in ("source", "text")), own]
+    problems = []
+    for name in (scenario.model_extra or {}):
+        if name == own:
+            continue
+        if name in family_names:
+            problems.append((name, f"the {name!r} family's table, but run.family is {own!r}"))
+            continue
+        close = difflib.get_close_matches(name, known, n=1, cutoff=0.6)
+        hint = f"did you mean [{close[0]}]?" if close else f"known sections: {', '.join(known)}"
+        problems.append((name, f"unknown section; {hint}"))
+    return problems
 
 
 def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scenario:

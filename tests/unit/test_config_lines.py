@@ -133,7 +133,8 @@ def test_a_bad_override_says_it_came_from_set(tmp_path: Path, override: str, fie
     path.write_text(HEAD + KURAMOTO)
     message = _error(path, ["run.seed=3", override])
     assert f"--set {override}: {field}: " in message and words in message, message
-    assert f"{path}:" not in message.split("\n", 1)[1]  # the file is named as the source, no line is blamed
+    assert message.startswith(f"{path}: --set {override}: ")  # one line: the file as the source, no line blamed
+    assert "\n" not in message and not re.search(rf"{re.escape(str(path))}:\d", message)
 
 
 def test_an_override_and_a_file_error_are_told_apart(tmp_path: Path) -> None:
@@ -150,7 +151,7 @@ def test_malformed_override_and_bad_toml(tmp_path: Path) -> None:
     assert "--set run.name.x=1: run.name.x: 'name' is not a table" in _error(path, ["run.name.x=1"])
     assert "--set run.dt: run.dt: expected dotted.key=value" in _error(path, ["run.dt"])
     path.write_text(HEAD + "seed = = 3\n")
-    assert f"{path}:{HEAD.count(chr(10)) + 1}:8: <root>: not valid TOML" in _error(path)
+    assert f"{path}:{HEAD.count(chr(10)) + 1}:8: not valid TOML" in _error(path)
 
 
 def _leaves(node: Any, path: str = "") -> list[tuple[str, str]]:

@@ -23,7 +23,7 @@ from gridswarm.coordinator.launch.launcher import launch, resolve
 from gridswarm.coordinator.thesis.ch2.experiments import EXPERIMENTS, FIRST_STEP, STEP_PU, VARIANTS, table_rows
 from gridswarm.coordinator.thesis.ch2.figures import figure_2_5, figure_rows, load_profile
 from gridswarm.coordinator.thesis.ch2.trace import RecordedTrace, read_trace
-from gridswarm.coordinator.thesis.rows import Row
+from gridswarm.coordinator.thesis.rows import Experiment, Row
 
 QUICK_DURATION = 45.0  # s: only the first load step
 FAULT = (30.0, 60.0)  # s, the link-down window of ch2_comm_fault.toml
@@ -189,3 +189,8 @@ def reproduce(out: Path, quick: bool) -> list[Row]:
     _figures(out, run, m, quick)
     print(f"ch2: {len(rows)} rows in {time.perf_counter() - t0:.0f} s", flush=True)
     return rows
+
+
+def experiments(out: Path, quick: bool) -> list[Experiment]:
+    """The chapter as one experiment: its runs feed each other's tables and figures."""
+    return [("all of ch. 2", lambda: reproduce(out, quick))]
