@@ -104,7 +104,7 @@ def _run(scenario: Path | None, mode: str | None, out: Path | None, default_out:
     from gridswarm.coordinator.launch.launcher import launch, merge_recorder_report, resolve
     from gridswarm.coordinator.outputs import run_folder
     from gridswarm.coordinator.progress import progress
-    from gridswarm.coordinator.report.outcome import phase_lines, results
+    from gridswarm.coordinator.report.outcome import phase_table, results
     from gridswarm.coordinator.report.summary_table import print_summary
     from gridswarm.errors import GridswarmError
 
@@ -131,8 +131,11 @@ def _run(scenario: Path | None, mode: str | None, out: Path | None, default_out:
     print_summary(summary, folder, console)
     if "metrics_error" in summary:
         console.print(f"no metrics: {summary['metrics_error']}")
-    for line in phase_lines(summary.get("metrics", {}).get("phases", [])):
-        console.print(f"  {line}", highlight=False)
+    if phases := summary.get("metrics", {}).get("phases"):
+        table, notes = phase_table(phases, f"{resolved.run.family}: the run phase by phase (from run.mcap)")
+        console.print(table)
+        for note in notes:
+            console.print(note, highlight=False)
     return summary
 
 

@@ -30,7 +30,8 @@ class ConfigError(UsageError):
         self.source = source
         self.problems = [(p[0], p[1], p[2] if len(p) > 2 else "") for p in problems]
         # one problem is one line, placed (file:line:col, or the file and the --set); several: a heading, then each
-        lines = [f"{_placed(source, where)}: {path + ': ' if path else ''}{what}" for path, what, where in self.problems]
+        lines = [f"{_placed(source, where)}: {path + ': ' if path else ''}{what}"
+                 for path, what, where in self.problems]
         super().__init__(lines[0] if len(lines) == 1 else "\n  ".join([f"{source}: invalid scenario", *lines]))
 
 

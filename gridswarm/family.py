@@ -50,6 +50,21 @@ class Settings:
 S = TypeVar("S", bound=Settings)
 
 
+@dataclass(frozen=True, eq=False)
+class Tracking:
+    """What a run was asked for against what it delivered, sample by sample (`Family.tracking`): ``requested``
+    and ``delivered`` (T,) in ``unit``, NaN where nothing was requested; ``signal`` (T,) the raw quantity the
+    delivered one is measured on (e.g. P_agg, whose windowed peak is tracked), in the same unit."""
+
+    quantity: str  # what is tracked, in words: "peak of P_agg over one period"
+    unit: str
+    t: Array  # s of simulated time
+    requested: Array
+    delivered: Array
+    signal: Array
+    signal_name: str
+
+
 @dataclass(frozen=True)
 class Population:
     """Everything the runners need about N agents of one family; row i is agent ``ids[i]``.
@@ -111,7 +126,8 @@ class Family(ABC, Generic[S]):
     Optional, with defaults: ``physical`` — channels that carry physics, not communication, so impairment rules
     that name no channel spare them (default: none); `utility` — the coordinator-side logic (default: none);
     ``metric_names`` / ``default_metric`` / `metrics` — what a run of the family is judged by (default: no
-    metrics, so a sweep refuses the family); `phases` — the same result phase by phase (default: none).
+    metrics, so a sweep refuses the family); `phases` — the same result phase by phase, and `tracking` — requested
+    against delivered over time (default: none).
     """
 
     name: ClassVar[str]
@@ -148,6 +164,11 @@ class Family(ABC, Generic[S]):
         """Scalar results of one run, keyed by ``metric_names`` (units in each family's docstring), from the
         series of what its agents published; NaN where a metric has no value in this run (e.g. never settled)."""
         return {}
+
+    def tracking(self, series: Series, population: Population) -> Tracking | None:
+        """Requested against delivered over the run, for families that follow a reference (a report draws it);
+        default: None, nothing is followed."""
+        return None
 
     def phases(self, series: Series, population: Population) -> list[dict[str, Any]]:
         """The run phase by phase (one dict per stretch of constant references, JSON-safe: None where a value

@@ -41,10 +41,10 @@ import numpy as np
 from pydantic import BaseModel
 
 from gridswarm.agents.tcl import models as m
-from gridswarm.agents.tcl.metrics import METRIC_NAMES, run_metrics, run_phases
+from gridswarm.agents.tcl.metrics import METRIC_NAMES, run_metrics, run_phases, run_tracking
 from gridswarm.agents.tcl.params import AUX, PHASE, F, S, T, TclParams, TclSettings, build_params
 from gridswarm.agents.tcl.utility import TclUtility
-from gridswarm.family import Array, Family, Inputs, Population, Published
+from gridswarm.family import Array, Family, Inputs, Population, Published, Tracking
 from gridswarm.names import agent_id
 from gridswarm.series import Series
 from gridswarm.wire import Field as WireField
@@ -160,6 +160,11 @@ class TclFamily(Family[TclSettings]):
         settings = population.settings
         assert isinstance(settings, TclSettings)
         return run_metrics(series, population.params, settings)
+
+    def tracking(self, series: Series, population: Population) -> Tracking | None:
+        settings = population.settings
+        assert isinstance(settings, TclSettings)
+        return run_tracking(series, population.params, settings)
 
     def phases(self, series: Series, population: Population) -> list[dict[str, object]]:
         settings = population.settings

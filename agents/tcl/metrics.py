@@ -12,6 +12,7 @@ import numpy as np
 
 from gridswarm.agents.tcl.delayc import synchronized_reference, window_steps
 from gridswarm.agents.tcl.params import TclSettings
+from gridswarm.family import Tracking
 from gridswarm.series import Series
 
 Array = np.ndarray
@@ -136,6 +137,18 @@ def run_metrics(series: Series, p: Mapping[str, Array], settings: TclSettings) -
     }
 
 
+def run_tracking(series: Series, p: Mapping[str, Array], settings: TclSettings) -> Tracking | None:
+    """Demand against delivered: the utility's requested peak (or rms) of P_agg over its window, kW, while it
+    follows a demand and is online (NaN elsewhere), the delivered one, and P_agg itself; None without a demand."""
+    if "demand" not in series.refs:
+        return None
+    tracked, reference, _ = reference_track(series, p, settings)
+    online = series.ref("utility", 1.0) != 0.0
+    p_agg = aggregate(series("state", "s"), p["power"] * p["eta"])
+    return Tracking(f"{settings.track} of P_agg over {settings.window_s:.0f} s", "kW", series.t,
+                    np.where(online, reference, np.nan), tracked, p_agg, "P_agg")
+
+
 SETTLE_BAND_PCT = 5.0  # settled: the tracked quantity stays within ± this % of the synchronized peak of its reference
 
 
@@ -160,8 +173,8 @@ def run_phases(series: Series, p: Mapping[str, Array], settings: TclSettings) ->
     delivered tracked quantity (peak or rms of P_agg over the utility's window, kW), tracking error RMS and worst
     (% of the synchronized peak Σ P_i η_i, compared once the window holds only this phase), settling time (s from
     the phase's start until the error stays within ``SETTLE_BAND_PCT``; None if it never does); with the utility's
-    signal lost, what the fallback made of P_agg instead (its steady windowed peak, mean and fluctuation against
-    the population's mean draw Σ P_i η_i duty_i, the least a peak can be)."""
+    signal lost, what the fallback made of P_agg instead: its delivered (steady windowed) peak or rms, and its mean
+    and fluctuation against the population's mean draw Σ P_i η_i duty_i (the least a peak can be)."""
     power = p["power"] * p["eta"]
     peak = float(power.sum())
     tracked, reference, compared = reference_track(series, p, settings)
@@ -189,8 +202,9 @@ def run_phases(series: Series, p: Mapping[str, Array], settings: TclSettings) ->
         else:
             steady = slice(a + min(window - 1, b - a - 1), b)  # the window holds only this phase
             row |= {"phase": "utility signal lost" if not online[a] else "no demand",
+                    f"requested_{settings.track}_kw": None,
+                    f"delivered_{settings.track}_kw": float(np.max(tracked[steady])),
                     "fallback": "minimizing load (α = 2π/N)" if not online[a] else None,
-                    f"{settings.track}_kw": float(np.max(tracked[steady])),
                     "mean_kw": float(np.mean(p_agg[a:b])), "mean_draw_kw": float(power @ p["duty"]),
                     "fluctuation_pct": fluctuation_percent(p_agg[a:b])}
         rows.append(row)

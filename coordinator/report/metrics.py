@@ -9,7 +9,8 @@ coordinator's references, and the family's thesis metrics:
     value and the lock time — the first time after the last reference change from which R stays ≥ ``R_LOCK``;
   * sum fields (P, s): the aggregate Σ_j over agents (thesis §3.4, P_agg) and, when a reference of the same
     field exists (``<field>_ref``, or ``P_ref`` for ``s``), its RMS tracking error;
-  * every numeric field: mean, spread (std across agents) and range at the end.
+  * every numeric field: mean, spread (std across agents) and range at the end — circular mean and circular
+    standard deviation for angles, whose arithmetic mean jumps at the 2π wrap.
 """
 
 from __future__ import annotations
@@ -136,6 +137,28 @@ def _fields(rec: Recorded, states: dict[tuple[str, str], list[dict[str, Any]]]) 
             rec.fields[(fam, channel, n)] = Series(t_sim, agents, grids[n])
 
 
+SPREAD = 1e-9  # an order parameter below this is rounding: the angles are spread evenly, with no mean direction
+
+
+def circular_means(angles: np.ndarray) -> np.ndarray:
+    """Mean direction per row, rad in [0, 2π): the angle of (1/N) Σ_j e^{iθ_j} (NaN columns left out); NaN where
+    the angles are spread evenly (R < ``SPREAD``) and have no mean direction."""
+    z = np.nanmean(np.exp(1j * angles), axis=1)
+    return np.where(np.abs(z) < SPREAD, np.nan, np.mod(np.angle(z), 2 * np.pi))
+
+
+def circular_mean(angles: np.ndarray) -> float | None:
+    """Mean direction of one row of angles, rad; None when they have none (evenly spread)."""
+    mean = float(circular_means(angles[None, :])[0])
+    return None if np.isnan(mean) else mean
+
+
+def circular_std(angles: np.ndarray) -> float | None:
+    """Circular standard deviation sqrt(−2 ln R), rad, of one row of angles; None when evenly spread (R → 0)."""
+    r = float(order_parameter(angles[None, :])[0])
+    return float(np.sqrt(-2.0 * np.log(r))) if r >= SPREAD else None
+
+
 def lock_time(t: np.ndarray, r: np.ndarray, after: float) -> float | None:
     """First time ≥ ``after`` from which R stays ≥ R_LOCK to the end; None if it never locks."""
     below = np.flatnonzero((r < R_LOCK) | (t < after))
@@ -172,9 +195,11 @@ def metrics(rec: Recorded) -> dict[str, Any]:
                       default=0.0)
     for (fam, channel, name), s in rec.fields.items():
         end = s.values[-1]
-        m: dict[str, Any] = {"final_mean": float(np.nanmean(end)), "final_std": float(np.nanstd(end)),
+        angle = name in ANGLE_FIELDS  # an angle's mean and spread are circular: 0.1 and 2π − 0.1 are close
+        m: dict[str, Any] = {"final_mean": circular_mean(end) if angle else float(np.nanmean(end)),
+                             "final_std": circular_std(end) if angle else float(np.nanstd(end)),
                              "final_min": float(np.nanmin(end)), "final_max": float(np.nanmax(end)),
-                             "steps": len(s.t_sim), "agents": len(s.ids)}
+                             "steps": len(s.t_sim), "agents": len(s.ids), "circular": angle}
         if name in ANGLE_FIELDS:
             r = order_parameter(s.values)
             m["order_parameter"] = {"final": float(r[-1]), "min": float(r.min()), "max": float(r.max()),

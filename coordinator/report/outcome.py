@@ -12,23 +12,32 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from rich import box
+from rich.table import Table
+
 from gridswarm.config.scenario import Scenario, scenario_from_dict
 from gridswarm.coordinator.record.reader import RecordingError, attachments
 from gridswarm.errors import GridswarmError
-from gridswarm.family import Family, family
+from gridswarm.family import Family, Tracking, family
 
 UNITS = {"_kw": "kW", "_pct": "%", "_s": "s"}  # a phase key's suffix → its unit (`Family.phases`)
 _SPAN = ("phase", "t_start_s", "t_end_s")
 
 
-def metrics_of(fam: Family, scenario: Scenario, folder: Path) -> dict[str, Any]:
-    """The family's metrics of one run and, where it reads its runs by phase, ``phases``."""
+def metrics_of(fam: Family, scenario: Scenario, mcap: Path) -> dict[str, Any]:
+    """The family's metrics of one recorded run and, where it reads its runs by phase, ``phases``."""
+    return judged(fam, scenario, mcap)[0]
+
+
+def judged(fam: Family, scenario: Scenario, mcap: Path) -> tuple[dict[str, Any], Tracking | None]:
+    """Metrics (with ``phases``) and requested-against-delivered of a recorded run, from one read of its series."""
     from gridswarm.coordinator.record.series import read_series
 
     population = fam.population(scenario)
-    series = read_series(folder / "run.mcap", fam, population, scenario)
+    series = read_series(mcap, fam, population, scenario)
     phases = fam.phases(series, population)
-    return {**fam.metrics(series, population), **({"phases": phases} if phases else {})}
+    metrics = {**fam.metrics(series, population), **({"phases": phases} if phases else {})}
+    return metrics, fam.tracking(series, population)
 
 
 def recorded_scenario(path: Path) -> Scenario:
@@ -45,7 +54,7 @@ def results(scenario: Scenario, folder: Path) -> dict[str, Any]:
     if not fam.metric_names or not scenario.record.enabled:
         return {}
     try:
-        return {"metrics": metrics_of(fam, scenario, folder)}
+        return {"metrics": metrics_of(fam, scenario, folder / "run.mcap")}
     except GridswarmError as exc:
         return {"metrics_error": str(exc)}
 
@@ -78,18 +87,36 @@ def _span(phases: list[dict[str, Any]]) -> tuple[float, str]:
     return (60.0, "min") if phases and phases[-1]["t_end_s"] > 600 else (1.0, "s")
 
 
-def phase_lines(phases: list[dict[str, Any]]) -> list[str]:
-    """One line per phase: its span, its name, then every value with its unit (keys a phase lacks are left out)."""
+def _columns(phases: list[dict[str, Any]]) -> list[str]:
+    """The keys of the first phase (the regular one), in its order: the table's columns."""
+    return [k for k in phases[0] if k not in _SPAN] if phases else []
+
+
+def phase_table(phases: list[dict[str, Any]], title: str) -> tuple[Table, list[str]]:
+    """The phases as a terminal table (one column per key of the first phase, its unit in the header) and one
+    note line per phase with values of its own (e.g. what a fallback did)."""
     scale, unit = _span(phases)
-    return [f"{p['t_start_s'] / scale:g}–{p['t_end_s'] / scale:g} {unit}  {p['phase']}: "
-            + " · ".join(f"{_label(k)} {_value(v, _unit(k))}" for k, v in p.items() if k not in _SPAN and v is not None)
-            for p in phases]
+    keys = _columns(phases)
+    table = Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, collapse_padding=True, pad_edge=False)
+    table.add_column("phase", no_wrap=True)
+    table.add_column(unit, justify="right")
+    for k in keys:
+        header = f"{_label(k)}\n{_unit(k)}"
+        table.add_column(header, justify="right", min_width=max(map(len, header.split())))  # words stay whole
+    notes = []
+    for p in phases:
+        table.add_row(str(p["phase"]), f"{p['t_start_s'] / scale:g}–{p['t_end_s'] / scale:g}",
+                      *(_number(p.get(k), _unit(k)) for k in keys))
+        own = [f"{_label(k)} {_value(v, _unit(k))}" for k, v in p.items() if k not in (*_SPAN, *keys) and v is not None]
+        if own:
+            notes.append(f"{p['phase']}: {' · '.join(own)}")
+    return table, notes
 
 
 def phase_markdown(phases: list[dict[str, Any]]) -> str:
     """The phases as one Markdown table (every key a column, — where a phase has no value)."""
     scale, unit = _span(phases)
-    keys = list(dict.fromkeys(k for p in phases for k in p if k not in _SPAN))
+    keys = list(dict.fromkeys(k for p in phases for k in p if k not in _SPAN))  # every key: markdown is wide
     head = ["phase", f"time ({unit})", *(f"{_label(k)} ({_unit(k)})" if _unit(k) else _label(k) for k in keys)]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for p in phases:

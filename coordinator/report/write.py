@@ -13,9 +13,13 @@ from typing import Any
 
 import numpy as np
 
-from gridswarm.coordinator.report.metrics import R_LOCK, Recorded, metrics, read_recording
+from gridswarm.coordinator.report.metrics import R_LOCK, Recorded, circular_means, metrics, read_recording
+from gridswarm.coordinator.report.outcome import judged, phase_markdown, recorded_scenario
+from gridswarm.coordinator.report.summary_table import elided
 from gridswarm.coordinator.view.convert import ANGLE_FIELDS, SUM_FIELDS
 from gridswarm.coordinator.view.snapshot import order_parameter
+from gridswarm.errors import GridswarmError
+from gridswarm.family import Tracking, family
 
 MAX_LINES = 24
 
@@ -27,14 +31,30 @@ def write_report(path: str | Path, out: Path) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     rec = read_recording(path)
     result = metrics(rec)
-    figures = _figures(rec, out)
+    tracking = None
+    try:
+        fam = family(rec.run["family"]) if "family" in rec.run else None
+        if fam is not None and fam.metric_names:
+            result["family_metrics"], tracking = judged(fam, recorded_scenario(Path(path)), Path(path))
+    except GridswarmError as exc:  # the report still shows what the recording holds
+        result["family_metrics_error"] = str(exc)
+    figures = _figures(rec, out, tracking)
     (out / "report.json").write_text(json.dumps(result, indent=2))
     (out / "report.md").write_text(_markdown(path, result, figures))
     return result
 
 
-def _figures(rec: Recorded, out: Path) -> list[tuple[str, str]]:
-    """(caption, file name) of every figure written."""
+def field_doc(fam: str, channel: str, name: str) -> str:
+    """What a body field means, with its unit, as its message type declares it ("indoor temperature, °C")."""
+    try:
+        spec = family(fam).channels[channel].fields.get(name)
+    except (GridswarmError, KeyError):
+        return ""
+    return spec.doc if spec is not None else ""
+
+
+def _figures(rec: Recorded, out: Path, tracking: Tracking | None) -> list[tuple[str, str]]:
+    """(caption, file name) of every figure written: one quantity per axis, its unit in the label."""
     import matplotlib.pyplot as plt
 
     figs: list[tuple[str, str]] = []
@@ -45,20 +65,27 @@ def _figures(rec: Recorded, out: Path) -> list[tuple[str, str]]:
         plt.close(fig)
         figs.append((caption, name))
 
+    if tracking is not None:
+        save(_tracking_figure(plt, tracking), "demand_vs_delivered.png",
+             f"requested against delivered: {tracking.quantity}")
     for (fam, channel, name), s in rec.fields.items():
+        doc = field_doc(fam, channel, name)
+        angle = name in ANGLE_FIELDS
         fig, ax = plt.subplots(figsize=(7, 3.2))
         ax.plot(s.t_sim, s.values[:, :MAX_LINES], lw=0.8, alpha=0.7)
-        ax.plot(s.t_sim, np.nanmean(s.values, axis=1), "k", lw=1.6, label="mean")
-        ax.set(xlabel="simulated time (s)", ylabel=name, title=f"{fam} {channel}.{name} ({len(s.ids)} agents)")
+        mean = circular_means(s.values) if angle else np.nanmean(s.values, axis=1)
+        ax.plot(s.t_sim, mean, "k", lw=1.6, label="circular mean" if angle else "mean")
+        ax.set(xlabel="simulated time (s)", ylabel=f"{name}: {doc}" if doc else name,
+               title=f"{fam} {channel}.{name} ({len(s.ids)} agents)")
         ax.legend(loc="best")
         save(fig, f"{fam}_{channel}_{name}.png", f"{fam} {channel}.{name} over time")
-        if name in ANGLE_FIELDS:
+        if angle:
             fig, ax = plt.subplots(figsize=(7, 3.2))
             ax.plot(s.t_sim, order_parameter(s.values), "C0", label="R")
-            ax.axhline(R_LOCK, color="grey", ls=":", lw=0.8)
-            ax.set(xlabel="simulated time (s)", ylabel="order parameter R", ylim=(0, 1.05))
-            _refs(ax, rec)
-            save(fig, f"{fam}_{name}_order_parameter.png", f"order parameter R of {name} (and references)")
+            ax.axhline(R_LOCK, color="grey", ls=":", lw=0.8, label=f"lock threshold {R_LOCK}")
+            ax.set(xlabel="simulated time (s)", ylabel="order parameter R (1 = in phase)", ylim=(0, 1.05))
+            ax.legend(loc="best")
+            save(fig, f"{fam}_{name}_order_parameter.png", f"order parameter R of {name}")
             fig, ax = plt.subplots(figsize=(3.6, 3.6))
             a = np.linspace(0, 2 * np.pi, 200)
             ax.plot(np.cos(a), np.sin(a), color="grey", lw=0.8)
@@ -68,10 +95,11 @@ def _figures(rec: Recorded, out: Path) -> list[tuple[str, str]]:
             save(fig, f"{fam}_{name}_circle.png", f"{name} circle at the end")
         if name in SUM_FIELDS:
             fig, ax = plt.subplots(figsize=(7, 3.2))
-            ax.plot(s.t_sim, np.nansum(s.values, axis=1), "C1", label=f"Σ {name}")
-            ax.set(xlabel="simulated time (s)", ylabel=f"Σ {name}")
-            _refs(ax, rec)
-            save(fig, f"{fam}_{name}_sum.png", f"aggregate Σ {name} against the references")
+            ax.plot(s.t_sim, np.nansum(s.values, axis=1), "C1")
+            ax.set(xlabel="simulated time (s)", ylabel=f"Σ {name} over agents" + (f" ({doc})" if doc else ""))
+            save(fig, f"{fam}_{name}_sum.png", f"aggregate Σ {name}")
+    if rec.refs:
+        save(_references_figure(plt, rec), "references.png", "the references in force, one per axis")
     if rec.links:
         p99 = np.array([v["delay_p99_ms"] for v in rec.links.values()])
         fig, ax = plt.subplots(figsize=(6, 3))
@@ -81,13 +109,34 @@ def _figures(rec: Recorded, out: Path) -> list[tuple[str, str]]:
     return figs
 
 
-def _refs(ax: Any, rec: Recorded) -> None:
-    if rec.refs:
-        twin = ax.twinx()
-        for i, (n, (t, v)) in enumerate(rec.refs.items()):
-            twin.step(t, v, where="post", color=f"C{i + 3}", ls="--", lw=1, label=f"ref {n}")
-        twin.set_ylabel("reference")
-        twin.legend(loc="lower right")
+def _tracking_figure(plt: Any, tr: Tracking) -> Any:
+    """Requested and delivered on one axis (same quantity, same unit), the raw signal beneath; stretches where
+    nothing is requested (e.g. the utility's signal lost) shaded."""
+    minutes = tr.t[-1] > 600
+    t = tr.t / 60.0 if minutes else tr.t
+    fig, ax = plt.subplots(figsize=(8, 4.0))
+    ax.plot(t, tr.signal, color="0.7", lw=0.7, label=tr.signal_name)
+    ax.plot(t, tr.delivered, "C0", lw=1.6, label=f"delivered {tr.quantity}")
+    ax.plot(t, tr.requested, "C3", ls="--", lw=1.4, label="requested")
+    unrequested = np.isnan(tr.requested)
+    ax.fill_between(t, 0, 1, where=unrequested, color="C1", alpha=0.12, transform=ax.get_xaxis_transform(),
+                    label="nothing requested (fallback)" if unrequested.any() else None)
+    ax.set(xlabel=f"simulated time ({'min' if minutes else 's'})", ylabel=f"power ({tr.unit})",
+           title=f"requested vs delivered: {tr.quantity}")
+    ax.set_ylim(bottom=0)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=4, fontsize=8, frameon=False)  # off the data
+    return fig
+
+
+def _references_figure(plt: Any, rec: Recorded) -> Any:
+    names = sorted(rec.refs)
+    fig, axes = plt.subplots(len(names), 1, figsize=(7, 1.4 + 1.1 * len(names)), sharex=True, squeeze=False)
+    for ax, n in zip(axes[:, 0], names, strict=True):
+        t, v = rec.refs[n]
+        ax.step(t, v, where="post", color="C3", lw=1)
+        ax.set_ylabel(n, rotation=0, ha="right", va="center")
+    axes[-1, 0].set_xlabel("simulated time (s)")
+    return fig
 
 
 def _table(headers: list[str], rows: list[list[Any]]) -> str:
@@ -96,17 +145,40 @@ def _table(headers: list[str], rows: list[list[Any]]) -> str:
     return "\n".join(lines)
 
 
+NOISE = 1e-9  # a float this close to zero is rounding, not a result: shown as 0
+
+
 def _cell(value: Any) -> str:
     if isinstance(value, float):
-        return f"{value:.4g}"
+        return "0" if abs(value) < NOISE else f"{value:.4g}"
     if isinstance(value, dict):
         return ", ".join(f"{k}: {v}" for k, v in value.items()) or "—"
     return "—" if value is None else str(value)
 
 
+def _family_part(m: dict[str, Any]) -> list[str]:
+    """The family's own metrics and phases (the numbers `gridswarm run` prints and summary.json holds)."""
+    if "family_metrics_error" in m:
+        return ["## Family metrics", "", f"Not computed: {m['family_metrics_error']}", ""]
+    fm = dict(m.get("family_metrics", {}))
+    if not fm:
+        return []
+    phases = fm.pop("phases", [])
+    part = ["## Family metrics", "", _table(["metric", "value"], [[k, v] for k, v in fm.items()]), ""]
+    if phases:
+        part += ["### Phase by phase", "", phase_markdown(phases), ""]
+    return part
+
+
 def _markdown(path: str | Path, m: dict[str, Any], figures: list[tuple[str, str]]) -> str:
     run = m["run"]
-    agents = m["agents"] if len(m["agents"]) <= 16 else m["agents"][:8] + m["agents"][-8:]
+    head, hidden, tail = elided(m["agents"], 16)
+
+    def agent_rows(agents: list[dict[str, Any]]) -> list[list[Any]]:
+        return [[a["id"], a["state"], a["published"], a["received"], a["dropped"], a["overruns"], a["steps"]]
+                for a in agents]
+
+    family_part = _family_part(m)
     parts = [
         f"# Report: {run.get('run_id', Path(path).stem)}", "",
         f"From `{path}` alone: {run['recorded_messages']} messages on {run['keys']} keys over "
@@ -115,9 +187,11 @@ def _markdown(path: str | Path, m: dict[str, Any], figures: list[tuple[str, str]
         f"{run['rejected_payloads']} payloads rejected at the recorder.", "",
         "## Agents", "",
         _table(["agent", "state", "published", "received", "dropped", "overruns", "steps"],
-               [[a["id"], a["state"], a["published"], a["received"], a["dropped"], a["overruns"], a["steps"]]
-                for a in agents]), "",
-        "## Family metrics", "",
+               agent_rows(head) + ([["…", f"{hidden} more agents", *[""] * 5]] if hidden else []) + agent_rows(tail)),
+        "", *family_part,
+        "## Fields at the end", "",
+        "Angles (phase, θ, δ): circular mean and circular standard deviation √(−2 ln R); — where the angles are "
+        "spread evenly (R ≈ 0) and have no mean direction.", "",
         _table(["field", "final mean", "final std", "min", "max", "R final", "lock time (s)", "Σ final"],
                [[k, v["final_mean"], v["final_std"], v["final_min"], v["final_max"],
                  v.get("order_parameter", {}).get("final"), v.get("order_parameter", {}).get("lock_time_s"),

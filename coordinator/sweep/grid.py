@@ -125,7 +125,7 @@ def run_grid(
         folder = out / "_".join(f"{a.name}{a.labels[i]}" for a, i in zip(axes, index, strict=True)).replace("%", "pct")
         resolved = resolve(scenario, mode, overrides_for(point))  # type: ignore[arg-type]
         launch(resolved, folder)
-        metrics = metrics_of(family(resolved.run.family), resolved, folder)
+        metrics = metrics_of(family(resolved.run.family), resolved, folder / "run.mcap")
         grid[index] = metrics[metric]
         results.append({"point": point, "folder": str(folder), "metrics": metrics})
         if on_point:
