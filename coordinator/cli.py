@@ -36,7 +36,8 @@ ScenarioOpt = Annotated[
 ]
 SetOpt = Annotated[
     list[str] | None,
-    typer.Option("--set", help="override a scenario value: dotted.key=value (TOML syntax), repeatable"),
+    typer.Option("--set", metavar="KEY=VALUE", help="override a scenario value: dotted.key=value (TOML syntax), "
+                                                    "repeatable"),
 ]
 OutOpt = Annotated[
     Path | None,
@@ -169,7 +170,12 @@ def agent(
     scenario: ScenarioOpt = None,
     set_: SetOpt = None,
 ) -> None:
-    """Run device agents in this process (normally started by `gridswarm run`): one, or several as a shard."""
+    """Run device agents in this process (normally started by `gridswarm run`): one, or several as a shard.
+
+    \b
+    Example:
+      gridswarm agent --scenario runs/k1/scenario.toml --id kuramoto/3
+    """
     from gridswarm.claims import claimed_ids
     from gridswarm.config.environ import load
     from gridswarm.runtime.agent import run_agent
@@ -188,7 +194,12 @@ def coordinator(
     = None,
     set_: SetOpt = None,
 ) -> None:
-    """Run the coordinator: discover agents, announce, drive the clock, gather the summary."""
+    """Run the coordinator: discover agents, announce, drive the clock, gather the summary.
+
+    \b
+    Example:
+      gridswarm coordinator --scenario runs/k1/scenario.toml --out runs/k1
+    """
     from gridswarm.config.environ import load, out_dir
     from gridswarm.coordinator.utility.driver import run_coordinator
 
@@ -197,7 +208,12 @@ def coordinator(
 
 @app.command()
 def record(scenario: ScenarioOpt = None, out: OutOpt = None, set_: SetOpt = None) -> None:
-    """Record every message of a run into OUT/run.mcap (survives SIGINT/SIGTERM with a complete file)."""
+    """Record every message of a run into OUT/run.mcap (survives SIGINT/SIGTERM with a complete file).
+
+    \b
+    Example:
+      gridswarm record --scenario runs/k1/scenario.toml --out runs/k1
+    """
     from gridswarm.config.environ import load, out_dir
     from gridswarm.coordinator.record.process import run_recorder
 
@@ -211,7 +227,12 @@ def router(
     listen: Annotated[list[str] | None, typer.Option(help="endpoint to listen on, repeatable")] = None,
     set_: SetOpt = None,
 ) -> None:
-    """Run a Zenoh router (zenoh-python in router mode) for client-mode agents and many hosts."""
+    """Run a Zenoh router (zenoh-python in router mode) for client-mode agents and many hosts.
+
+    \b
+    Example:
+      gridswarm router --listen tcp/0.0.0.0:7447
+    """
     from gridswarm.config.scenario import BusConfig, load_scenario
     from gridswarm.coordinator.router import run_router
 

@@ -40,7 +40,7 @@ def run(command: Callable[..., object], debug: Callable[[], bool]) -> int:
     """Run a click/typer command without its own error printing; returns the exit code. ``debug()`` is read after
     the failure, so a ``--debug`` anywhere among the root options counts."""
     try:
-        code = command(standalone_mode=False)
+        code = command(standalone_mode=False, prog_name="gridswarm")  # also as python -m gridswarm
     except typer.Abort:
         return INTERRUPTED
     except (GridswarmError, typer.TyperException, OSError) as exc:

@@ -33,7 +33,13 @@ def arduino(
     duration: Annotated[float, typer.Option(help="--monitor: wall seconds to watch")] = 10.0,
     set_: Annotated[list[str] | None, typer.Option("--set", help="scenario override dotted.key=value")] = None,
 ) -> None:
-    """Each LED of the board appears as a TCL agent with its own key and liveliness; references go down."""
+    """Each LED of the board appears as a TCL agent with its own key and liveliness; references go down.
+
+    \b
+    Example:
+      gridswarm bridge arduino --simavr --monitor --duration 10
+      gridswarm bridge arduino --scenario run/scenario.toml --port /dev/ttyACM0
+    """
     from gridswarm.errors import GridswarmError
     from gridswarm.hardware.bridge import monitor as watch
     from gridswarm.hardware.bridge import run_bridge

@@ -19,10 +19,11 @@ def checkout() -> Path | None:
     return root if (root / DOCKERFILE).is_file() else None
 
 
-def build_context(out: Path, context: str) -> str:
-    """The build context, relative to the compose file, that holds docker/Dockerfile: the one given if it does;
-    by default the checkout's, wherever the compose file goes; else refused, naming what to pass."""
-    here = out.resolve().parent
+def build_context(out: Path | None, context: str) -> str:
+    """The build context, relative to the compose file (``out``; None: printed, for the current folder), that
+    holds docker/Dockerfile: the one given if it does; by default the checkout's, wherever the compose file goes;
+    else refused, naming what to pass."""
+    here = out.resolve().parent if out is not None else Path.cwd()
     if (here / context / DOCKERFILE).is_file():
         return context
     root = checkout()
@@ -51,7 +52,7 @@ def register(app: typer.Typer) -> None:
 
         if out is not None:
             writable_file(out, "--out")
-            context = build_context(out, context)
+        context = build_context(out, context)
         text = compose_text(scenario, out, context)
         if out is None:
             typer.echo(text, nl=False)

@@ -44,7 +44,12 @@ def register(app: typer.Typer) -> None:
             "gridswarm-net"),
         set_: SetOpt = None,
     ) -> None:
-        """Build the scenario's namespaces, links and relay, and print how to start each process on them."""
+        """Build the scenario's namespaces, links and relay, and print how to start each process on them.
+
+        \b
+        Example:
+          gridswarm net up scenarios/kuramoto.toml --set net.mode=real --out net1
+        """
         from gridswarm.coordinator.net.plan import RealNetwork
         from gridswarm.errors import GridswarmError
 
@@ -71,7 +76,12 @@ def register(app: typer.Typer) -> None:
     @net.command()
     def down(target: Annotated[str, typer.Argument(help="a run's tag (see `net status`) or its scenario file")],
              set_: SetOpt = None) -> None:
-        """Remove one run's network: its namespaces, with the relay, links and nft tables inside them."""
+        """Remove one run's network: its namespaces, with the relay, links and nft tables inside them.
+
+        \b
+        Example:
+          gridswarm net down scenarios/kuramoto.toml
+        """
         from gridswarm.coordinator.net.netns import tear_down
         from gridswarm.errors import GridswarmError
 
@@ -84,7 +94,12 @@ def register(app: typer.Typer) -> None:
 
     @net.command()
     def status(as_json: Annotated[bool, typer.Option("--json", help="machine-readable")] = False) -> None:
-        """Every run network on this machine: owner, namespaces, packets dropped so far."""
+        """Every run network on this machine: owner, namespaces, packets dropped so far.
+
+        \b
+        Example:
+          gridswarm net status --json
+        """
         from gridswarm.coordinator.net.netns import live_networks, loss_counters
 
         nets = live_networks()
@@ -106,7 +121,12 @@ def register(app: typer.Typer) -> None:
     @net.command()
     def clean(all_: Annotated[bool, typer.Option("--all", help="also networks whose owner still runs")] = False,
               ) -> None:
-        """Remove what crashed runs left behind (namespaces named gs-…, their relays and nft tables)."""
+        """Remove what crashed runs left behind (namespaces named gs-…, their relays and nft tables).
+
+        \b
+        Example:
+          gridswarm net clean
+        """
         from gridswarm.coordinator.net.netns import live_networks, tear_down
 
         removed = [ns for n in live_networks() if all_ or n["stale"] for ns in tear_down(n["tag"])]

@@ -21,7 +21,7 @@ import numpy as np
 
 from gridswarm.config.scenario import Scenario, load_scenario
 from gridswarm.coordinator.report.outcome import metrics_of
-from gridswarm.errors import UsageError
+from gridswarm.errors import ConfigError, UsageError
 from gridswarm.family import Family, family
 
 _UNITS = {"ms": 1e-3, "s": 1.0, "%": 1e-2, "": 1.0}
@@ -91,7 +91,10 @@ def check_axes(scenario: Path, axes: list[Axis]) -> None:
     base = executed(load_scenario(scenario))
     own = base["run"]["family"]
     for axis in axes:
-        variants = [executed(load_scenario(scenario, overrides_for({axis.name: v}))) for v in axis.values]
+        try:
+            variants = [executed(load_scenario(scenario, overrides_for({axis.name: v}))) for v in axis.values]
+        except ConfigError as exc:  # an axis naming no field the scenario has: said of the axis, not of a --set
+            raise SweepError(f"grid axis {axis.name!r}: {exc.problems[0][1]}") from None
         if all(v == base for v in variants):
             head = axis.name.split(".")[0]
             why = (f"no part of a {own!r} run reads a [{head}] table (its own is [{own}])"

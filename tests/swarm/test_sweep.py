@@ -98,11 +98,11 @@ def test_sweep_refuses_a_wrong_metric_or_a_void_axis_before_running(tmp_path: Pa
     out = tmp_path / "sweep"
     proc = gridswarm("sweep", str(SCENARIOS / "ch4_kundur.toml"), "--grid", "delay=0,200ms", "--metric", "R",
                      "--out", str(out), check=False)
-    assert proc.returncode == 1 and proc.stderr.strip() == (
+    assert proc.returncode == 2 and proc.stderr.strip() == (
         "error: family 'generator' has no metric 'R'; its metrics: R_final, R_area_min, "
         "inter_area_angle_final, inter_area_drift")
-    proc = gridswarm("sweep", str(SCENARIOS / "ch2_nominal.toml"), "--grid", "foo=1,2", "--out", str(out),
+    proc = gridswarm("sweep", str(SCENARIOS / "ch2_nominal.toml"), "--grid", "inverter.colour=1,2", "--out", str(out),
                      check=False)
-    assert proc.returncode == 1 and len(proc.stderr.strip().splitlines()) == 1
-    assert "grid axis 'foo' changes nothing in ch2_nominal.toml" in proc.stderr
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
+    assert "grid axis 'inverter.colour': unknown field" in proc.stderr
     assert not out.exists()  # nothing ran
