@@ -165,8 +165,8 @@ def demo(
 @app.command()
 def agent(
     id_: Annotated[list[str], typer.Option(
-        "--id", help="agent id, e.g. kuramoto/3, or kuramoto/auto to claim a free one from the coordinator; "
-                     "repeat for a shard host")],
+        "--id", metavar="ID", help="agent id, e.g. kuramoto/3, or kuramoto/auto to claim a free one from the "
+                                   "coordinator; repeat for a shard host")],
     scenario: ScenarioOpt = None,
     set_: SetOpt = None,
 ) -> None:
@@ -224,7 +224,8 @@ def record(scenario: ScenarioOpt = None, out: OutOpt = None, set_: SetOpt = None
 @app.command()
 def router(
     scenario: Annotated[Path | None, typer.Option("--scenario", "-s", help="take bus settings from a scenario")] = None,
-    listen: Annotated[list[str] | None, typer.Option(help="endpoint to listen on, repeatable")] = None,
+    listen: Annotated[list[str] | None, typer.Option(metavar="ENDPOINT", help="endpoint to listen on, repeatable")]
+    = None,
     set_: SetOpt = None,
 ) -> None:
     """Run a Zenoh router (zenoh-python in router mode) for client-mode agents and many hosts.

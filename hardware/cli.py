@@ -26,12 +26,13 @@ def arduino(
     port: Annotated[str | None, typer.Option(help="serial port of the board, e.g. /dev/ttyACM0")] = None,
     simavr: Annotated[bool, typer.Option("--simavr", help="run the firmware in simavr and use its pty")] = False,
     trace: Annotated[Path | None, typer.Option(help="with --simavr: write the LED pin trace here")] = None,
-    id_: Annotated[list[str] | None, typer.Option("--id", help="agent id per LED, in LED order (4; default "
-                                                  "the family's first four, tcl/1 … tcl/4)")] = None,
+    id_: Annotated[list[str] | None, typer.Option("--id", metavar="ID", help="agent id per LED, in LED order (4; "
+                                                  "default the family's first four, tcl/1 … tcl/4)")] = None,
     board_second: Annotated[float, typer.Option(help="simulated seconds one board second stands for")] = 3600.0,
     monitor: Annotated[bool, typer.Option("--monitor", help="no swarm: print the board's reports")] = False,
     duration: Annotated[float, typer.Option(help="--monitor: wall seconds to watch")] = 10.0,
-    set_: Annotated[list[str] | None, typer.Option("--set", help="scenario override dotted.key=value")] = None,
+    set_: Annotated[list[str] | None, typer.Option("--set", metavar="KEY=VALUE",
+                                                   help="scenario override dotted.key=value")] = None,
 ) -> None:
     """Each LED of the board appears as a TCL agent with its own key and liveliness; references go down.
 

@@ -16,7 +16,8 @@ from typing import Annotated
 
 import typer
 
-SetOpt = Annotated[list[str] | None, typer.Option("--set", help="override a scenario value: dotted.key=value")]
+SetOpt = Annotated[list[str] | None, typer.Option("--set", metavar="KEY=VALUE",
+                                                  help="override a scenario value: dotted.key=value")]
 
 
 def _fail(exc: BaseException) -> None:

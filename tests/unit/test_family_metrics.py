@@ -11,6 +11,7 @@ from gridswarm.agents.generator.family import run_metrics as generator_metrics
 from gridswarm.agents.inverter.metrics import run_metrics as inverter_metrics
 from gridswarm.agents.kuramoto import FAMILY as KURAMOTO
 from gridswarm.agents.tcl.metrics import run_metrics as tcl_metrics
+from gridswarm.agents.tcl.metrics import run_phases as tcl_phases
 from gridswarm.agents.tcl.params import TclSettings
 from gridswarm.family import Population
 from gridswarm.series import Series, SeriesError
@@ -137,3 +138,31 @@ def test_a_metric_asking_for_an_unrecorded_field_says_what_there_is() -> None:
         generator_metrics(s, np.array([1.0, 2.0]))
     with pytest.raises(SeriesError, match="series of 2 agents over 3 samples"):
         Series(("a/1", "a/2"), np.arange(3.0), {"state": {"phase": np.zeros((4, 2))}})
+
+
+def test_tcl_phases_say_requested_delivered_settling_and_what_the_fallback_did() -> None:
+    t = np.arange(20.0)
+    on_off = (np.arange(20) % 2).astype(float)
+    s = np.stack([on_off, 1 - on_off], axis=1)  # anti-phase: P_agg = 1 kW flat, the 50 % asked for
+    s[12:] = on_off[12:, None]  # in phase once the utility is silent: P_agg swings 0 … 2 kW
+    lost = np.where(t >= 12, 0.0, 1.0)
+    following, fallback = tcl_phases(series(t, {"state": {"s": s}}, demand=np.full(20, 0.5), utility=lost), TCL_P,
+                                     tcl_settings())
+    assert following == {"t_start_s": 0.0, "t_end_s": 12.0, "phase": "demand 50%", "requested_peak_kw": 1.0,
+                         "delivered_peak_kw": 1.0, "rms_error_pct": 0.0, "worst_error_pct": 0.0, "settling_s": 0.0}
+    assert fallback == {"t_start_s": 12.0, "t_end_s": 19.0, "phase": "utility signal lost", "requested_peak_kw": None,
+                        "delivered_peak_kw": 2.0, "fallback": "minimizing load (α = 2π/N)", "mean_kw": 1.0,
+                        "mean_draw_kw": 1.0, "fluctuation_pct": 100.0}
+
+
+def test_tcl_settling_is_the_last_exit_from_the_band() -> None:
+    t = np.arange(20.0)
+    on_off = (np.arange(20) % 2).astype(float)
+    s = np.stack([on_off, on_off], axis=1)  # in phase: the windowed peak is 2 kW, 50 % above the 1 kW asked for
+    s[6:] = np.stack([on_off[6:], 1 - on_off[6:]], axis=1)  # anti-phase from sample 6: 1 kW
+    (phase,) = tcl_phases(series(t, {"state": {"s": s}}, demand=np.full(20, 0.5)), TCL_P, tcl_settings())
+    # sample 6's window still holds sample 5's 2 kW; from sample 7 on the peak is the 1 kW asked for
+    assert phase["settling_s"] == 7.0 and phase["worst_error_pct"] == 50.0
+    never = tcl_phases(series(t, {"state": {"s": np.stack([on_off, on_off], axis=1)}}, demand=np.full(20, 0.5)),
+                       TCL_P, tcl_settings())
+    assert never[0]["settling_s"] is None
