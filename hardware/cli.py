@@ -41,37 +41,29 @@ def arduino(
       gridswarm bridge arduino --simavr --monitor --duration 10
       gridswarm bridge arduino --scenario run/scenario.toml --port /dev/ttyACM0
     """
-    from gridswarm.errors import GridswarmError
+    from gridswarm.errors import UsageError
     from gridswarm.hardware.bridge import monitor as watch
     from gridswarm.hardware.bridge import run_bridge
     from gridswarm.hardware.led_board import Board
     from gridswarm.hardware.simavr import SimBoard
 
     if (port is None) == (not simavr):
-        typer.echo("error: give exactly one of --port PATH or --simavr", err=True)
-        raise typer.Exit(2)
+        raise UsageError("give exactly one of --port PATH or --simavr")
     if scenario is None and not monitor:
-        typer.echo("error: give --scenario (to join a run) or --monitor", err=True)
-        raise typer.Exit(2)
-    try:
-        with contextlib.ExitStack() as stack:
-            if simavr:
-                port = stack.enter_context(SimBoard(trace=trace)).pty
-            board = stack.enter_context(Board(port))
-            if monitor:
-                result = watch(board, duration)
-            else:
-                from gridswarm.config.scenario import load_scenario
-                from gridswarm.family import family
+        raise UsageError("give --scenario (to join a run) or --monitor")
+    with contextlib.ExitStack() as stack:
+        if simavr:
+            port = stack.enter_context(SimBoard(trace=trace)).pty
+        board = stack.enter_context(Board(port))
+        if monitor:
+            result = watch(board, duration)
+        else:
+            from gridswarm.config.scenario import load_scenario
+            from gridswarm.family import family
 
-                sc = load_scenario(scenario, set_)
-                ids = id_ or list(family(sc.run.family).population(sc).ids[:4])
-                result = run_bridge(sc, board, ids, board_second)
-    except GridswarmError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(1) from None
-    except KeyboardInterrupt:
-        raise typer.Exit(130) from None
+            sc = load_scenario(scenario, set_)
+            ids = id_ or list(family(sc.run.family).population(sc).ids[:4])
+            result = run_bridge(sc, board, ids, board_second)
     typer.echo(json.dumps(result))
 
 

@@ -12,7 +12,7 @@ import json
 import shlex
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, NoReturn
 
 import typer
 
@@ -20,9 +20,9 @@ SetOpt = Annotated[list[str] | None, typer.Option("--set", metavar="KEY=VALUE",
                                                   help="override a scenario value: dotted.key=value")]
 
 
-def _fail(exc: BaseException) -> None:
-    typer.echo(f"error: {exc}", err=True)
-    raise typer.Exit(1)
+def _fail(exc: BaseException) -> NoReturn:
+    """Hand the error to the command line's one error path (`gridswarm.coordinator.cli_errors`)."""
+    raise exc
 
 
 def _plan(scenario: Path, set_: list[str] | None):

@@ -45,21 +45,27 @@ def replay(
     """
     from gridswarm.config.scenario import BusConfig
     from gridswarm.coordinator.outputs import writable_file
+    from gridswarm.coordinator.progress import progress
+    from gridswarm.coordinator.record.bulk import summary
     from gridswarm.coordinator.record.reader import checked_recording
     from gridswarm.coordinator.replay.play import describe, replay_to_rerun, replay_to_zenoh, window
 
     win = window(checked_recording(mcap), start, end, keys)
     if save is not None:
         writable_file(save, "--save")
-    if zenoh_:
-        bus = BusConfig(rendezvous=zenoh_connect or listen)
-        run = describe(mcap)
-        typer.echo(f"watch with: gridswarm view --run {run.run_id} --family {run.family} "
-                   f"--endpoint {zenoh_connect or listen}", err=True)
-        out = replay_to_zenoh(mcap, bus, "member" if zenoh_connect else "rendezvous", win, rate, loop, wait)
-    else:
-        out = replay_to_rerun(mcap, rerun_target(save, web, connect, spawn, grpc_port, web_port), win,
-                              then=_serve_until_interrupted if web else None)
+    whole = summary(mcap) if (start, end, keys) == (None, None, None) and not loop else None
+    total = whole.statistics.message_count if whole is not None and whole.statistics is not None else None
+    with progress("replay → Zenoh" if zenoh_ else "replay → Rerun", total) as bar:
+        if zenoh_:
+            bus = BusConfig(rendezvous=zenoh_connect or listen)
+            run = describe(mcap)
+            typer.echo(f"watch with: gridswarm view --run {run.run_id} --family {run.family} "
+                       f"--endpoint {zenoh_connect or listen}", err=True)
+            out = replay_to_zenoh(mcap, bus, "member" if zenoh_connect else "rendezvous", win, rate, loop, wait,
+                                  on_messages=bar.update)
+        else:
+            out = replay_to_rerun(mcap, rerun_target(save, web, connect, spawn, grpc_port, web_port), win,
+                                  then=_serve_until_interrupted if web else None, on_messages=bar.update)
     typer.echo(json.dumps(out))
 
 

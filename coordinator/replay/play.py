@@ -35,6 +35,9 @@ if TYPE_CHECKING:
     from gridswarm.coordinator.view.rerun_sink import Target
 
 
+PROGRESS_EVERY = 500  # messages between progress reports of a Zenoh replay: a bar need not hear of each
+
+
 @dataclass(frozen=True)
 class Described:
     """What a recording says about its run: id, family, the family's agents (index order), time span in ns."""
@@ -74,10 +77,12 @@ def window(path: str | Path, start_s: float | None = None, end_s: float | None =
 
 def replay_to_rerun(path: str | Path, target: Target, win: Window = EVERYTHING, group: int = 200_000,
                     recording_id: str | None = None,
-                    then: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+                    then: Callable[[dict[str, Any]], None] | None = None,
+                    on_messages: Callable[[int], None] | None = None) -> dict[str, Any]:
     """Convert and log the whole recording (or its window); returns counts and the wall time it took.
 
-    ``then`` runs with those counts while the sinks are still open (a web viewer serves until it returns).
+    ``then`` runs with those counts while the sinks are still open (a web viewer serves until it returns);
+    ``on_messages`` is told the messages converted so far after every batch (progress).
     """
     from gridswarm.coordinator.view.rerun_sink import Sink, ViewContext, blueprint
 
@@ -93,6 +98,8 @@ def replay_to_rerun(path: str | Path, target: Target, win: Window = EVERYTHING, 
             batch = conv.take()
             scalars += batch.n_scalars()
             sink.send(batch)
+            if on_messages is not None:
+                on_messages(conv.converted)
         batch = conv.take(final=True)
         scalars += batch.n_scalars()
         sink.send(batch)
@@ -117,8 +124,10 @@ def convert(conv: Converter, batch: TopicBatch) -> None:
 
 def replay_to_zenoh(path: str | Path, bus: BusConfig, role: str = "rendezvous", win: Window = EVERYTHING,
                     rate: float = 1.0, loop: bool = False, wait_s: float = 5.0,
-                    stop: Callable[[], bool] = lambda: False) -> dict[str, Any]:
-    """Publish the recording on its own keys at ``rate`` × recorded speed; returns counts and timing.
+                    stop: Callable[[], bool] = lambda: False,
+                    on_messages: Callable[[int], None] | None = None) -> dict[str, Any]:
+    """Publish the recording on its own keys at ``rate`` × recorded speed; returns counts and timing;
+    ``on_messages`` is told the messages sent so far, every ``PROGRESS_EVERY`` (progress).
 
     Waits up to ``wait_s`` for every key to have a subscriber before the first message (a Zenoh put reaches
     only subscribers already known, like a late rosbag2 subscriber).
@@ -157,6 +166,8 @@ def replay_to_zenoh(path: str | Path, bus: BusConfig, role: str = "rendezvous", 
                     t_last = time.monotonic()
                     t_first = t_first or t_last
                     sent += 1
+                    if on_messages is not None and sent % PROGRESS_EVERY == 0:
+                        on_messages(sent)
                 if t_first is not None and t_last is not None:
                     elapsed += t_last - t_first
                 if not loop or stop():

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from gridswarm.config.scenario import Scenario, load_scenario
+from gridswarm.config.scenario import load_scenario
 from gridswarm.coordinator.report.outcome import metrics_of
 from gridswarm.errors import ConfigError, UsageError
 from gridswarm.family import Family, family
@@ -79,27 +79,19 @@ def check_metric(fam: Family, metric: str) -> None:
         raise SweepError(f"family {fam.name!r} has no metric {metric!r}; its metrics: {', '.join(fam.metric_names)}")
 
 
-def executed(scenario: Scenario) -> dict[str, Any]:
-    """What a run of ``scenario`` executes: its settings and its family's table, not tables no part reads."""
-    unread = set(scenario.model_extra or {}) - {scenario.run.family}
-    return {k: v for k, v in scenario.model_dump(mode="json").items() if k not in unread}
-
-
 def check_axes(scenario: Path, axes: list[Axis]) -> None:
-    """Refuse an axis whose values leave the executed scenario as it is (an unknown table, a misspelt key of
-    one, or values that all say the same)."""
-    base = executed(load_scenario(scenario))
-    own = base["run"]["family"]
+    """Refuse an axis that names no field of the scenario (an unknown table or key: the scenario refuses it, said
+    of the axis) or whose values leave the scenario as it is, or all say the same."""
+    base = load_scenario(scenario).model_dump(mode="json")
     for axis in axes:
         try:
-            variants = [executed(load_scenario(scenario, overrides_for({axis.name: v}))) for v in axis.values]
+            variants = [load_scenario(scenario, overrides_for({axis.name: v})).model_dump(mode="json")
+                        for v in axis.values]
         except ConfigError as exc:  # an axis naming no field the scenario has: said of the axis, not of a --set
             raise SweepError(f"grid axis {axis.name!r}: {exc.problems[0][1]}") from None
         if all(v == base for v in variants):
-            head = axis.name.split(".")[0]
-            why = (f"no part of a {own!r} run reads a [{head}] table (its own is [{own}])"
-                   if "." in axis.name and head not in base else "sweep delay, loss, jitter or a key of the scenario")
-            raise SweepError(f"grid axis {axis.name!r} changes nothing in {scenario.name}: {why}")
+            raise SweepError(f"grid axis {axis.name!r} changes nothing in {scenario.name}: sweep delay, loss, jitter "
+                             "or a key of the scenario")
         if len(variants) > 1 and all(v == variants[0] for v in variants):
             raise SweepError(f"grid axis {axis.name!r}: every value gives the same scenario")
 

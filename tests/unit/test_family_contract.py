@@ -119,8 +119,10 @@ def test_sweep_refuses_an_unknown_metric_naming_the_familys_own() -> None:
 
 def test_sweep_refuses_an_axis_that_changes_nothing(kuramoto: Path) -> None:
     check_axes(kuramoto, [parse_axis("kuramoto.coupling=1,2"), parse_axis("delay=0,100ms")])
-    for axis, why in (("foo=1,2", "changes nothing in kuramoto.toml"),
-                      ("inverter.c=1,2", r"no part of a 'kuramoto' run reads a \[inverter\] table"),
+    for axis, why in (("foo=1,2", "grid axis 'foo': unknown section; known sections: run, "),
+                      ("inverter.c=1,2", "grid axis 'inverter.c': the 'inverter' family's table, but run.family is "
+                                         "'kuramoto'"),
+                      ("kuramoto.colour=1,2", "grid axis 'kuramoto.colour': unknown field"),
                       ("kuramoto.coupling=0.5", "changes nothing"),  # the scenario's own value
                       ("kuramoto.coupling=3,3", "every value gives the same scenario")):
         with pytest.raises(SweepError, match=why):
