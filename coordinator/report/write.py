@@ -1,8 +1,9 @@
 """``gridswarm report``: report.md with tables and PNG figures, and report.json, from a recording alone.
 
 Metrics come from `report_metrics`; this module only draws (matplotlib, Agg backend — no display needed) and
-writes. Figures: every numeric field over time (up to ``MAX_LINES`` agents and the population mean), the order
-parameter against the references, the final phase circle, aggregates against references, and link delays.
+writes. Figures, one quantity per axis with its unit: requested against delivered where the family follows a
+reference, every numeric field over time (up to ``MAX_LINES`` agents and the population's — circular, for angles —
+mean), the order parameter, the final phase circle, aggregates, the references (one axis each) and link delays.
 """
 
 from __future__ import annotations
@@ -13,11 +14,11 @@ from typing import Any
 
 import numpy as np
 
+from gridswarm.circular import order_parameter
 from gridswarm.coordinator.report.metrics import R_LOCK, Recorded, circular_means, metrics, read_recording
 from gridswarm.coordinator.report.outcome import judged, phase_markdown, recorded_scenario
 from gridswarm.coordinator.report.summary_table import elided
 from gridswarm.coordinator.view.convert import ANGLE_FIELDS, SUM_FIELDS
-from gridswarm.coordinator.view.snapshot import order_parameter
 from gridswarm.errors import GridswarmError
 from gridswarm.family import Tracking, family
 
