@@ -117,10 +117,13 @@ def _run(scenario: Path | None, mode: str | None, out: Path | None, default_out:
     run_folder(folder, "--out", force)
     sinks = (["--spawn"] if view else []) + (["--save", str(folder / "run.rrd")] if save_rrd else [])
     dt, steps = resolved.run.dt, resolved.run.steps
+    # lockstep and engine report the step done; real time only its wall-clock schedule (late steps are counted
+    # by the agents and appear in the summary's overruns)
+    when = " on the wall-clock schedule" if resolved.mode == "realtime" else ""
     try:
         with progress(f"{resolved.run.family} · {resolved.mode}", steps) as bar:
             summary = launch(resolved, folder, timeout, view=sinks or None,
-                             on_time=lambda t: bar.update(round(t / dt), detail=f"t = {t:.4g} s"))
+                             on_time=lambda t: bar.update(round(t / dt), detail=f"t = {t:.4g} s{when}"))
     except KeyboardInterrupt:
         with contextlib.suppress(GridswarmError):  # interrupted before the coordinator wrote a summary
             merge_recorder_report(folder)

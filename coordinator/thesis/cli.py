@@ -1,7 +1,7 @@
 """`gridswarm reproduce CHAPTER`: a thesis chapter's numbers beside ours, as a table and as JSON.
 
 A chapter is a package ``gridswarm.coordinator.thesis.<chapter>`` whose ``reproduce`` module has
-``experiments(out: Path, quick: bool) -> list[Experiment]`` (named steps, each returning its rows) and
+``experiments(out: Path, quick: bool) -> list[Step]`` (named steps, each returning its rows) and
 ``reproduce(out, quick)`` running them all; this command runs the steps with a progress bar, prints the rows and writes
 ``OUT/<chapter>.json`` (one object per thesis number) so a machine can compare. The ch. 2 attack experiment is
 ``gridswarm attack ch2``, beside the attacker's own commands.
@@ -17,7 +17,7 @@ from typing import Annotated, Literal, get_args
 import typer
 
 from gridswarm.coordinator.attack.cli import attack_app
-from gridswarm.coordinator.thesis.rows import Experiment, Row, print_rows
+from gridswarm.coordinator.thesis.rows import Row, Step, print_rows
 
 Chapter = Literal["ch2", "ch3", "ch4"]
 CHAPTERS = get_args(Chapter)
@@ -45,7 +45,7 @@ def register(app: typer.Typer) -> None:
 
         writable_dir(out, "--out")
         module = importlib.import_module(f"gridswarm.coordinator.thesis.{chapter}.reproduce")
-        steps: list[Experiment] = module.experiments(out, quick)
+        steps: list[Step] = module.experiments(out, quick)
         rows: list[Row] = []
         with progress(f"reproduce {chapter}", len(steps)) as bar:
             for k, (name, run) in enumerate(steps):

@@ -26,8 +26,8 @@ class Row:
         return asdict(self)
 
 
-# One experiment of a chapter, named as a progress bar shows it: (name, the function that runs it).
-Experiment = tuple[str, Callable[[], list["Row"]]]
+# One step of a chapter's reproduction, named as a progress bar shows it: (name, the function returning its rows).
+Step = tuple[str, Callable[[], list["Row"]]]
 
 
 def _fmt(v: float | str | None) -> str:

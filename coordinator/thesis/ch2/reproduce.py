@@ -20,10 +20,17 @@ from gridswarm.agents.inverter.family import params_of
 from gridswarm.agents.inverter.metrics import Window, gain_decay_rate, metrics
 from gridswarm.config.scenario import load_scenario
 from gridswarm.coordinator.launch.launcher import launch, resolve
-from gridswarm.coordinator.thesis.ch2.experiments import EXPERIMENTS, FIRST_STEP, STEP_PU, VARIANTS, table_rows
+from gridswarm.coordinator.thesis.ch2.experiments import (
+    EXPERIMENTS,
+    FIRST_STEP,
+    STEP_PU,
+    VARIANTS,
+    Experiment,
+    table_rows,
+)
 from gridswarm.coordinator.thesis.ch2.figures import figure_2_5, figure_rows, load_profile
 from gridswarm.coordinator.thesis.ch2.trace import RecordedTrace, read_trace
-from gridswarm.coordinator.thesis.rows import Experiment, Row
+from gridswarm.coordinator.thesis.rows import Row, Step
 
 QUICK_DURATION = 45.0  # s: only the first load step
 FAULT = (30.0, 60.0)  # s, the link-down window of ch2_comm_fault.toml
@@ -171,26 +178,35 @@ def _figures(out: Path, run: Runner, m: np.ndarray, quick: bool) -> None:
         figure_rows(out / "fig_comm_fault.png", [("comm fault 30–60 s", fault, None)], m)
 
 
-def reproduce(out: Path, quick: bool) -> list[Row]:
-    t0 = time.perf_counter()
+def experiments(out: Path, quick: bool) -> list[Step]:
+    """One step per thesis table, then the extras, the distributed runs (not with ``quick``) and the figures; the
+    steps share one `Runner`, so a scenario variant runs once however many steps read it."""
     run = Runner(out / "runs", quick)
     m = _droop("nominal")
-    rows: list[Row] = []
-    for exp in EXPERIMENTS:
+
+    def table(exp: Experiment) -> list[Row]:
         measured = {
             v: metrics(run.trace(exp.dapi_from if (v == "dapi" and exp.dapi_from) else exp.scenario, v), m, exp.window)
             for v in ("dapi", "radapi/literal", "radapi/fair")
         }
         (out / f"metrics_{exp.table.split()[-1]}.json").write_text(json.dumps(measured, indent=2))
-        rows += table_rows(exp, measured)
-    rows += _nominal_extras(run, m) + _delta_extras(run, m) + _cost_rows(run)
+        return table_rows(exp, measured)
+
+    steps: list[Step] = [(exp.table, lambda exp=exp: table(exp)) for exp in EXPERIMENTS]
+    steps.append(("nominal, Δ and cost extras",
+                  lambda: _nominal_extras(run, m) + _delta_extras(run, m) + _cost_rows(run)))
     if not quick:
-        rows += _fault_rows(run, m) + _distributed_rows(run)
-    _figures(out, run, m, quick)
+        steps.append(("communication fault, distributed runs", lambda: _fault_rows(run, m) + _distributed_rows(run)))
+    def figures() -> list[Row]:
+        _figures(out, run, m, quick)
+        return []
+
+    steps.append(("figures", figures))
+    return steps
+
+
+def reproduce(out: Path, quick: bool) -> list[Row]:
+    t0 = time.perf_counter()
+    rows = [r for _, step in experiments(out, quick) for r in step()]
     print(f"ch2: {len(rows)} rows in {time.perf_counter() - t0:.0f} s", flush=True)
     return rows
-
-
-def experiments(out: Path, quick: bool) -> list[Experiment]:
-    """The chapter as one experiment: its runs feed each other's tables and figures."""
-    return [("all of ch. 2", lambda: reproduce(out, quick))]

@@ -14,10 +14,10 @@ from pathlib import Path
 
 from gridswarm.coordinator.thesis.ch3 import averaging as ch3_averaging
 from gridswarm.coordinator.thesis.ch3 import phase as ch3_phase
-from gridswarm.coordinator.thesis.rows import Experiment, Row
+from gridswarm.coordinator.thesis.rows import Row, Step
 
 
-def experiments(out: Path, quick: bool) -> list[Experiment]:
+def experiments(out: Path, quick: bool) -> list[Step]:
     """The chapter's experiments in the thesis's order, each run on its own (they share no state)."""
     out.mkdir(parents=True, exist_ok=True)
     p, a = ch3_phase, ch3_averaging

@@ -19,7 +19,7 @@ from gridswarm.coordinator.thesis.ch4 import bifurcation as ch4_bifurcation
 from gridswarm.coordinator.thesis.ch4 import figures as ch4_figures
 from gridswarm.coordinator.thesis.ch4 import kundur as ch4_kundur
 from gridswarm.coordinator.thesis.ch4 import systems as ch4_systems
-from gridswarm.coordinator.thesis.rows import Experiment, Row
+from gridswarm.coordinator.thesis.rows import Row, Step
 
 Array = np.ndarray
 THESIS_KUNDUR = {1: (-3.12, 0.06), 2: (-2.60, 0.05)}  # §4.1.3: inter-area, intra-area phase difference, rad
@@ -203,6 +203,6 @@ def reproduce(out: Path, quick: bool) -> list[Row]:
     return _kundur_rows(runs) + _cluster_rows(three, pi, tw, n) + _bifurcation_rows(r1, r2, chim) + _andes_rows(v, fine)
 
 
-def experiments(out: Path, quick: bool) -> list[Experiment]:
+def experiments(out: Path, quick: bool) -> list[Step]:
     """The chapter as one experiment: its runs feed each other's tables and figures."""
     return [("all of ch. 4", lambda: reproduce(out, quick))]
