@@ -120,10 +120,14 @@ def _run(scenario: Path | None, mode: str | None, out: Path | None, default_out:
     # lockstep and engine report the step done; real time only its wall-clock schedule (late steps are counted
     # by the agents and appear in the summary's overruns)
     when = " on the wall-clock schedule" if resolved.mode == "realtime" else ""
+    end = resolved.run.duration  # the schedule runs on after the last step while the run closes
+
+    def advanced(t: float) -> None:
+        bar.update(min(round(t / dt), steps), detail=f"t = {min(t, end):.4g} s{when}")
+
     try:
         with progress(f"{resolved.run.family} · {resolved.mode}", steps) as bar:
-            summary = launch(resolved, folder, timeout, view=sinks or None,
-                             on_time=lambda t: bar.update(round(t / dt), detail=f"t = {t:.4g} s{when}"))
+            summary = launch(resolved, folder, timeout, view=sinks or None, on_time=advanced)
     except KeyboardInterrupt:
         with contextlib.suppress(GridswarmError):  # interrupted before the coordinator wrote a summary
             merge_recorder_report(folder)
