@@ -26,45 +26,44 @@ def arduino(
     port: Annotated[str | None, typer.Option(help="serial port of the board, e.g. /dev/ttyACM0")] = None,
     simavr: Annotated[bool, typer.Option("--simavr", help="run the firmware in simavr and use its pty")] = False,
     trace: Annotated[Path | None, typer.Option(help="with --simavr: write the LED pin trace here")] = None,
-    id_: Annotated[list[str] | None, typer.Option("--id", help="agent id per LED, in LED order (4; default "
-                                                  "the family's first four, tcl/1 … tcl/4)")] = None,
+    id_: Annotated[list[str] | None, typer.Option("--id", metavar="ID", help="agent id per LED, in LED order (4; "
+                                                  "default the family's first four, tcl/1 … tcl/4)")] = None,
     board_second: Annotated[float, typer.Option(help="simulated seconds one board second stands for")] = 3600.0,
     monitor: Annotated[bool, typer.Option("--monitor", help="no swarm: print the board's reports")] = False,
     duration: Annotated[float, typer.Option(help="--monitor: wall seconds to watch")] = 10.0,
-    set_: Annotated[list[str] | None, typer.Option("--set", help="scenario override dotted.key=value")] = None,
+    set_: Annotated[list[str] | None, typer.Option("--set", metavar="KEY=VALUE",
+                                                   help="scenario override dotted.key=value")] = None,
 ) -> None:
-    """Each LED of the board appears as a TCL agent with its own key and liveliness; references go down."""
-    from gridswarm.errors import GridswarmError
+    """Each LED of the board appears as a TCL agent with its own key and liveliness; references go down.
+
+    \b
+    Example:
+      gridswarm bridge arduino --simavr --monitor --duration 10
+      gridswarm bridge arduino --scenario run/scenario.toml --port /dev/ttyACM0
+    """
+    from gridswarm.errors import UsageError
     from gridswarm.hardware.bridge import monitor as watch
     from gridswarm.hardware.bridge import run_bridge
     from gridswarm.hardware.led_board import Board
     from gridswarm.hardware.simavr import SimBoard
 
     if (port is None) == (not simavr):
-        typer.echo("error: give exactly one of --port PATH or --simavr", err=True)
-        raise typer.Exit(2)
+        raise UsageError("give exactly one of --port PATH or --simavr")
     if scenario is None and not monitor:
-        typer.echo("error: give --scenario (to join a run) or --monitor", err=True)
-        raise typer.Exit(2)
-    try:
-        with contextlib.ExitStack() as stack:
-            if simavr:
-                port = stack.enter_context(SimBoard(trace=trace)).pty
-            board = stack.enter_context(Board(port))
-            if monitor:
-                result = watch(board, duration)
-            else:
-                from gridswarm.config.scenario import load_scenario
-                from gridswarm.family import family
+        raise UsageError("give --scenario (to join a run) or --monitor")
+    with contextlib.ExitStack() as stack:
+        if simavr:
+            port = stack.enter_context(SimBoard(trace=trace)).pty
+        board = stack.enter_context(Board(port))
+        if monitor:
+            result = watch(board, duration)
+        else:
+            from gridswarm.config.scenario import load_scenario
+            from gridswarm.family import family
 
-                sc = load_scenario(scenario, set_)
-                ids = id_ or list(family(sc.run.family).population(sc).ids[:4])
-                result = run_bridge(sc, board, ids, board_second)
-    except GridswarmError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(1) from None
-    except KeyboardInterrupt:
-        raise typer.Exit(130) from None
+            sc = load_scenario(scenario, set_)
+            ids = id_ or list(family(sc.run.family).population(sc).ids[:4])
+            result = run_bridge(sc, board, ids, board_second)
     typer.echo(json.dumps(result))
 
 

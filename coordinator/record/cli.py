@@ -9,8 +9,6 @@ from typing import Annotated
 
 import typer
 
-from gridswarm.errors import GridswarmError
-
 
 class ExportEncoding(StrEnum):
     protobuf = "protobuf"
@@ -23,11 +21,18 @@ def register(app: typer.Typer) -> None:
         recording: Annotated[Path, typer.Argument(help="a run.mcap, possibly cut short", exists=True, dir_okay=False)],
         out: Annotated[Path | None, typer.Option("--out", "-o", help="default: RECORDING.recovered.mcap")] = None,
     ) -> None:
-        """Rebuild a complete, indexed MCAP from a recording whose writer was killed."""
+        """Rebuild a complete, indexed MCAP from a recording whose writer was killed.
+
+        \b
+        Example:
+          gridswarm recover runs/k1/run.mcap --out runs/k1/run.fixed.mcap
+        """
+        from gridswarm.coordinator.outputs import writable_file
+        from gridswarm.coordinator.record.reader import checked_recording
         from gridswarm.coordinator.record.recover import recover as rebuild
 
-        target = out or recording.with_suffix(".recovered.mcap")
-        counts = rebuild(recording, target)
+        target = writable_file(out or recording.with_suffix(".recovered.mcap"), "--out")
+        counts = rebuild(checked_recording(recording), target)
         typer.echo(json.dumps({"out": str(target), **counts}))
 
     @app.command("export")
@@ -38,13 +43,13 @@ def register(app: typer.Typer) -> None:
         = ExportEncoding.protobuf,
         out: Annotated[Path | None, typer.Option("--out", "-o", help="default: RECORDING.ENCODING.mcap")] = None,
     ) -> None:
-        """Write a recording with protobuf or json messages (msgpack stays on the wire and in run.mcap)."""
+        """Write a recording with protobuf or json messages (msgpack stays on the wire and in run.mcap).
+
+        \b
+        Example:
+          gridswarm export runs/k1/run.mcap --encoding protobuf -o k1.pb.mcap
+        """
         from gridswarm.coordinator.record.export import export
 
         target = out or recording.with_suffix(f".{encoding.value}.mcap")
-        try:
-            counts = export(recording, target, encoding.value)
-        except GridswarmError as exc:
-            typer.echo(f"error: {exc}", err=True)
-            raise typer.Exit(1) from None
-        typer.echo(json.dumps(counts))
+        typer.echo(json.dumps(export(recording, target, encoding.value)))  # errors: the CLI's one error path

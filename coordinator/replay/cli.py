@@ -16,15 +16,13 @@ from gridswarm.coordinator.view.cli import (
     SpawnOpt,
     WebOpt,
     WebPortOpt,
-    fail,
     rerun_target,
 )
-from gridswarm.errors import GridswarmError
 
 McapArg = Annotated[Path, typer.Argument(help="a recording (run.mcap)", exists=True, dir_okay=False)]
 KeysOpt = Annotated[str | None, typer.Option("--keys", help="only keys this Zenoh key expression includes")]
-ExcludeOpt = Annotated[list[str] | None, typer.Option("--exclude", help="leave out keys this key expression "
-                                                      "includes (repeatable)")]
+ExcludeOpt = Annotated[list[str] | None, typer.Option("--exclude", metavar="KEYEXPR",
+                                                      help="leave out keys this key expression includes (repeatable)")]
 StartOpt = Annotated[float | None, typer.Option("--start", help="offset from the first message, s")]
 EndOpt = Annotated[float | None, typer.Option("--end", help="offset from the first message, s (exclusive)")]
 
@@ -54,28 +52,38 @@ def replay(
     wait: Annotated[float, typer.Option(help="--zenoh: wait this long for subscribers, s")] = 5.0,
 ) -> None:
     """Replay a recording into Rerun (batched, the live viewer's conversion) or back onto Zenoh like
-    `ros2 bag play` (on the terminal: space pause/resume, → step, +/− rate)."""
+    `ros2 bag play` (on the terminal: space pause/resume, → step, +/− rate).
+
+    \b
+    Example:
+      gridswarm replay runs/k1/run.mcap --save k1.rrd
+      gridswarm replay runs/k1/run.mcap --zenoh --rate 2 --start-paused --exclude 'gs/*/coord/**'
+    """
     from gridswarm.config.scenario import BusConfig
+    from gridswarm.coordinator.outputs import writable_file
+    from gridswarm.coordinator.progress import progress
+    from gridswarm.coordinator.record.bulk import summary
+    from gridswarm.coordinator.record.reader import checked_recording
     from gridswarm.coordinator.replay.play import describe, replay_to_rerun, window
 
-    try:
-        win = window(mcap, start, end, keys, exclude or ())
-        if zenoh_:
-            from gridswarm.coordinator.replay.zenoh_play import Playback, replay_to_zenoh
+    win = window(checked_recording(mcap), start, end, keys, exclude or ())
+    if save is not None:
+        writable_file(save, "--save")
+    if zenoh_:  # its own progress line: position, rate and the keys it takes, redrawn as they change
+        from gridswarm.coordinator.replay.zenoh_play import Playback, replay_to_zenoh
 
-            playback = Playback(rate, pace.value, loop, start_paused, clock_hz if clock else None, wait)
-            bus = BusConfig(rendezvous=zenoh_connect or listen)
-            run = describe(mcap)
-            typer.echo(f"watch with: gridswarm view --run {run.run_id} --family {run.family} "
-                       f"--endpoint {zenoh_connect or listen}", err=True)
-            out = replay_to_zenoh(mcap, bus, "member" if zenoh_connect else "rendezvous", win, playback)
-        else:
+        playback = Playback(rate, pace.value, loop, start_paused, clock_hz if clock else None, wait)
+        bus = BusConfig(rendezvous=zenoh_connect or listen)
+        run = describe(mcap)
+        typer.echo(f"watch with: gridswarm view --run {run.run_id} --family {run.family} "
+                   f"--endpoint {zenoh_connect or listen}", err=True)
+        out = replay_to_zenoh(mcap, bus, "member" if zenoh_connect else "rendezvous", win, playback)
+    else:
+        whole = summary(mcap) if (start, end, keys, exclude) == (None, None, None, None) else None
+        total = whole.statistics.message_count if whole is not None and whole.statistics is not None else None
+        with progress("replay → Rerun", total) as bar:
             out = replay_to_rerun(mcap, rerun_target(save, web, connect, spawn, grpc_port, web_port), win,
-                                  then=_serve_until_interrupted if web else None)
-    except GridswarmError as exc:
-        fail(exc)
-    except KeyboardInterrupt:
-        raise typer.Exit(130) from None
+                                  then=_serve_until_interrupted if web else None, on_messages=bar.update)
     typer.echo(json.dumps(out))
 
 

@@ -25,11 +25,13 @@ from gridswarm.coordinator.record.bulk import (
 from gridswarm.coordinator.record.columns import state_columns
 from gridswarm.coordinator.record.reader import REJECTED_SUFFIX, metadata
 from gridswarm.coordinator.view.convert import Converter, agent_order, family_fields
-from gridswarm.errors import GridswarmError
+from gridswarm.errors import UsageError
 from gridswarm.names import family_of, split_key
 
 if TYPE_CHECKING:
     from gridswarm.coordinator.view.rerun_sink import Target
+
+
 
 
 @dataclass(frozen=True)
@@ -56,16 +58,22 @@ def describe(path: str | Path) -> Described:
 
 def window(path: str | Path, start_s: float | None = None, end_s: float | None = None,
            keys: str | None = None, exclude: Sequence[str] = ()) -> Window:
-    """Offsets (s from the first recorded message) → log-time bounds; refuses a selection that matches no key."""
+    """Offsets (s from the first recorded message) → log-time bounds; a window that holds nothing, or a selection
+    that matches no key, is refused."""
     for expr in [keys, *exclude]:
         if expr is not None:
             try:
                 zenoh.KeyExpr(expr)
             except zenoh.ZError as exc:
-                raise GridswarmError(f"{expr!r} is no Zenoh key expression: {str(exc).split(' at /')[0]}") from None
+                raise UsageError(f"{expr!r} is no Zenoh key expression: {str(exc).split(' at /')[0]}") from None
     win = Window(keys, exclude=tuple(exclude))
     if start_s is not None or end_s is not None:
-        first, _ = time_bounds(path)
+        first, last = time_bounds(path)
+        span = (last - first) / 1e9
+        if start_s is not None and not 0 <= start_s < span:
+            raise UsageError(f"--start {start_s:g}: expected an offset in [0, {span:.3g}) s, the span of {path}")
+        if end_s is not None and end_s <= (start_s or 0.0):
+            raise UsageError(f"--end {end_s:g}: expected an offset after --start ({start_s or 0.0:g} s)")
         win = Window(keys, None if start_s is None else first + round(start_s * 1e9),
                      None if end_s is None else first + round(end_s * 1e9), tuple(exclude))
     selected_keys(path, win)
@@ -79,17 +87,19 @@ def selected_keys(path: str | Path, win: Window) -> list[str]:
     if not keys:
         shown = sorted({t.removesuffix(REJECTED_SUFFIX) for t in topics})
         asked = " ".join([*([f"--keys {win.keys}"] if win.keys else []), *(f"--exclude {x}" for x in win.exclude)])
-        raise GridswarmError(f"no key of the recording matches {asked or 'the selection'}; it has {len(shown)} "
-                             f"keys, e.g. {', '.join(shown[:3])}")
+        raise UsageError(f"no key of the recording matches {asked or 'the selection'}; it has {len(shown)} "
+                         f"keys, e.g. {', '.join(shown[:3])}")
     return keys
 
 
 def replay_to_rerun(path: str | Path, target: Target, win: Window = EVERYTHING, group: int = 200_000,
                     recording_id: str | None = None,
-                    then: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+                    then: Callable[[dict[str, Any]], None] | None = None,
+                    on_messages: Callable[[int], None] | None = None) -> dict[str, Any]:
     """Convert and log the whole recording (or its window); returns counts and the wall time it took.
 
-    ``then`` runs with those counts while the sinks are still open (a web viewer serves until it returns).
+    ``then`` runs with those counts while the sinks are still open (a web viewer serves until it returns);
+    ``on_messages`` is told the messages converted so far after every batch (progress).
     """
     from gridswarm.coordinator.view.rerun_sink import Sink, ViewContext, blueprint
 
@@ -105,6 +115,8 @@ def replay_to_rerun(path: str | Path, target: Target, win: Window = EVERYTHING, 
             batch = conv.take()
             scalars += batch.n_scalars()
             sink.send(batch)
+            if on_messages is not None:
+                on_messages(conv.converted)
         batch = conv.take(final=True)
         scalars += batch.n_scalars()
         sink.send(batch)

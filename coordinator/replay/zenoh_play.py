@@ -30,7 +30,7 @@ from gridswarm.coordinator.record.reader import REJECTED_SUFFIX, iter_messages
 from gridswarm.coordinator.replay.controls import HELP, keyboard
 from gridswarm.coordinator.replay.pacing import PlaybackClock
 from gridswarm.coordinator.replay.play import selected_keys
-from gridswarm.errors import GridswarmError
+from gridswarm.errors import GridswarmError, UsageError
 from gridswarm.names import COORDINATOR, coord_key
 from gridswarm.wire import encode
 
@@ -49,11 +49,11 @@ class Playback:
 
     def __post_init__(self) -> None:
         if not self.rate > 0:
-            raise GridswarmError(f"--rate must be positive, got {self.rate}")
+            raise UsageError(f"--rate must be positive, got {self.rate}")
         if self.pace not in ("sim", "recv"):
-            raise GridswarmError(f"--pace is sim or recv, not {self.pace!r}")
+            raise UsageError(f"--pace is sim or recv, not {self.pace!r}")
         if self.clock_hz is not None and not self.clock_hz > 0:
-            raise GridswarmError(f"--clock-hz must be positive, got {self.clock_hz}")
+            raise UsageError(f"--clock-hz must be positive, got {self.clock_hz}")
 
 
 def _timed(path: str | Path, keys: set[str], win: Window, pace: str) -> Iterator[tuple[str, float, float, bytes]]:

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, NoReturn
 
 import typer
 
@@ -21,11 +21,9 @@ GrpcPortOpt = Annotated[int, typer.Option(help="Rerun gRPC port (--web, --spawn)
 WebPortOpt = Annotated[int, typer.Option(help="HTTP port of the web viewer (--web)")]
 
 
-def fail(exc: BaseException) -> None:
-    from gridswarm.coordinator.view.display import NO_DISPLAY_EXIT, NoDisplayError
-
-    typer.echo(f"error: {exc}", err=True)
-    raise typer.Exit(NO_DISPLAY_EXIT if isinstance(exc, NoDisplayError) else 1)
+def fail(exc: GridswarmError) -> NoReturn:
+    """Hand the error to the command line's one error path (`gridswarm.coordinator.cli_errors`)."""
+    raise exc
 
 
 def rerun_target(save: Path | None, web: bool, connect: str | None, spawn: bool, grpc_port: int, web_port: int):
@@ -52,7 +50,12 @@ def view(
                                                    "s (no coordinator, no recorder, no message)")] = 60.0,
 ) -> None:
     """Watch a run live: subscribe to gs/<run>/** and log to Rerun (native viewer, web viewer, or .rrd).
-    Attached mid-run, it first shows the run so far (from the recorder), then goes live."""
+    Attached mid-run, it first shows the run so far (from the recorder), then goes live.
+
+    \b
+    Example:
+      gridswarm view -s runs/k1/scenario.toml --web
+    """
     from gridswarm.config.scenario import BusConfig, load_scenario
     from gridswarm.coordinator.view.convert import agent_order, family_fields
     from gridswarm.coordinator.view.live import run_viewer

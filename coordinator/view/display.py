@@ -6,12 +6,10 @@ from __future__ import annotations
 import os
 import sys
 
-from gridswarm.errors import GridswarmError
-
-NO_DISPLAY_EXIT = 2  # a usage problem, like a bad option: nothing was started
+from gridswarm.errors import UsageError
 
 
-class NoDisplayError(GridswarmError):
+class NoDisplayError(UsageError):  # exit 2, like a bad option: nothing was started
     def __init__(self, instead: str = "--web") -> None:
         super().__init__(f"no display for the native Rerun viewer (neither DISPLAY nor WAYLAND_DISPLAY is set); "
                          f"use {instead} to serve the web viewer and open its URL in a browser")

@@ -185,5 +185,5 @@ def test_exclude_leaves_keys_out_and_a_selection_of_nothing_is_an_error(recordin
     keys = {k for k, *_ in listener.heard()}
     assert played["sent"] == (AGENTS - 1) * STEPS and f"gs/{RUN}/kuramoto/1/state" not in keys and len(keys) == 3
     proc = gridswarm("replay", str(recording), "--zenoh", "--keys", "gs/other-run/**", check=False)
-    assert proc.returncode == 1 and proc.stderr.startswith("error: no key of the recording matches --keys")
+    assert proc.returncode == 2 and proc.stderr.startswith("error: no key of the recording matches --keys")  # usage
     assert proc.stderr.strip().count("\n") == 0
