@@ -38,6 +38,8 @@ class Drop(StrEnum):
     DUPLICATE = "duplicate"
     BAD_MAC = "bad_mac"
     REPLAY = "replay"
+    SEQ_JUMP = "seq_jump"  # unsigned: a seq far ahead of its sender's, which one forged message could fake
+    UNKNOWN_KEY = "unknown_key"  # a key no participant of the run's plan publishes on
 
 
 class Rejected(Exception):

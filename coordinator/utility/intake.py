@@ -3,7 +3,9 @@
 One column per agent (population order) and channel: the newest ``seq``, its publisher's stamp ``t_pub`` and
 each float field's value — the *latest* values, which the family's utility, the state board and a resume read.
 A state not newer than its agent's newest is a duplicate or a replay: counted, not applied (on the state board
-the coordinator is every state's only receiver, so it is the one to tell). A batch is taken only on the key of a
+the coordinator is every state's only receiver, so it is the one to tell). Unsigned, a seq must also pass the
+sender's seq window (`gridswarm.security.seqwindow`) and, in lockstep, not be ahead of the step the barrier
+waits for — no genuine state can be — so one forged seq cannot make the genuine ones look old. A batch is taken only on the key of a
 batching shard host of the process plan (`gridswarm.plan.ProcessPlan.batches`), for exactly its agents.
 
 The barrier counts the (channel, agent) states of step k still to come and calls ``on_complete`` once, when the
@@ -27,6 +29,7 @@ import numpy as np
 from gridswarm.batch import BATCH_SUFFIX, batch_type, unbatch
 from gridswarm.names import split_key
 from gridswarm.security.auth import authentic
+from gridswarm.security.seqwindow import NOTHING, Seq, judge
 from gridswarm.state_board import board_entry
 from gridswarm.wire import Drop, DropCounter, Envelope, MessageType, Rejected
 
@@ -54,7 +57,9 @@ class Intake:
         self._on_complete = on_complete
         self._lock = threading.Lock()
         self._values: Latest = {ch: {f: np.zeros(n) for f in fields} for ch, fields in self._fields.items()}
-        self._seq = {ch: np.full(n, -1, dtype=np.int64) for ch in channels}
+        self._seq = {ch: np.full(n, NOTHING, dtype=np.int64) for ch in channels}
+        self._held = {ch: np.full(n, NOTHING, dtype=np.int64) for ch in channels}  # seq windows (unsigned)
+        self._taken = np.zeros(n, dtype=np.int64)  # states applied, per agent (what the coordinator saw of it)
         self._t_pub = {ch: np.zeros(n, dtype=np.int64) for ch in channels}
         self._drops = DropCounter()
         self._excused = np.zeros(n, dtype=bool)
@@ -113,20 +118,30 @@ class Intake:
 
     def _apply(self, ch: str, env: Envelope, entries: list[tuple[str, tuple]]) -> bool:
         """With the lock held: newer states in, older ones counted; True if the barrier's last one came."""
-        seq, t_pub, values = self._seq[ch], self._t_pub[ch], self._values[ch]
+        seq, held, t_pub, values = self._seq[ch], self._held[ch], self._t_pub[ch], self._values[ch]
         was_pending = self._pending > 0
+        horizon = self._k if self._k >= 0 else None  # lockstep: the step the barrier waits for
+        restarted = False
         for agent, body in entries:
             j = self.columns[agent]
-            if env.seq <= seq[j]:
+            verdict, _, held[j] = judge(env.seq, int(seq[j]), int(held[j]), self._credentials is not None, horizon)
+            if isinstance(verdict, Drop):
+                self._drops.count(agent, verdict, f"seq {env.seq} after {seq[j]}")
+                continue
+            if verdict is Seq.TAKE and env.seq <= seq[j]:
                 reason = Drop.DUPLICATE if env.seq == seq[j] else Drop.REPLAY
                 self._drops.count(agent, reason, f"seq {env.seq} after {seq[j]}")
                 continue
+            restarted |= verdict is Seq.RESTART
             if seq[j] < self._k <= env.seq and not self._excused[j]:
                 self._pending -= 1
             seq[j] = env.seq
             t_pub[j] = env.t_pub
+            self._taken[j] += 1
             for f, v in zip(values, body, strict=True):
                 values[f][j] = v
+        if restarted:  # a stream that moved back may owe the barrier a state again
+            self._recount()
         return was_pending and self._pending <= 0
 
     # -- the barrier ------------------------------------------------------------------------------------------
@@ -184,6 +199,12 @@ class Intake:
         with self._lock:
             return {ch: board_entry(self._seq[ch], self._t_pub[ch], {f: self._values[ch][f] for f in fields})
                     for ch, fields in coupled.items() if fields}
+
+    def taken(self) -> dict[str, tuple[int, int]]:
+        """Per agent heard from: (states applied, the step of its newest) — what the coordinator saw of it."""
+        with self._lock:
+            newest = np.max(np.stack(list(self._seq.values())), axis=0)
+            return {a: (int(self._taken[j]), int(newest[j])) for a, j in self.columns.items() if self._taken[j]}
 
     def dropped(self) -> dict[str, int]:
         """Rejected messages by reason."""

@@ -215,6 +215,9 @@ class Agent:
         """Take the run up where a lost predecessor process left it, instead of from its announcement."""
         self.x = resume.x.copy()
         self.resumed = resume
+        for table in self.tables.values():
+            if isinstance(table, NeighbourTable):
+                table.joined_at(resume.k)
         if self.scenario.mode == "lockstep":
             self.clock = resume.lockstep_clock(self.scenario.run.steps, self.scenario.timing.step_timeout_s)
         self._run_info = resume.run

@@ -2,8 +2,8 @@
 
 Filled from Zenoh callbacks. Per neighbour it keeps the last few values by seq (lockstep asks for exactly step
 k−1, which a fast neighbour may already have overtaken with step k), the newest value and when it came, and
-link statistics per (receiving agent, source). Every sample passes `gridswarm.wire.decode`; a bad one is
-counted per source and reason and never raised. With emulated impairments (`gridswarm.impair`) each
+link statistics per (receiving agent, source). Every sample passes `gridswarm.wire.decode` and the sender's
+seq window (`gridswarm.security.seqwindow`); a bad one is counted per source and reason and never raised. With emulated impairments (`gridswarm.impair`) each
 receiving row gets its own fate per message and its own choice of value (see that module for the rules).
 """
 
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -21,7 +21,8 @@ from gridswarm.errors import StepTimeoutError
 from gridswarm.impair import Impairment
 from gridswarm.names import COORDINATOR, split_key
 from gridswarm.runtime.links import LinkStats, report
-from gridswarm.security.auth import REPLAY_WINDOW, Credentials, authentic
+from gridswarm.security.auth import Credentials, authentic
+from gridswarm.security.seqwindow import Seq, SeqWindow
 from gridswarm.state_board import parse_entry
 from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, DropCounter, Rejected
 
@@ -70,6 +71,7 @@ class NeighbourTable:
         self.drops = drops if drops is not None else DropCounter()
         self.batches = dict(batches or {})
         self.credentials = credentials
+        self.window = SeqWindow(signed=credentials is not None)
         self.received = 0
         self._listeners = {j: [int(r) for r in np.flatnonzero(self.listens[:, j])] for j in self.neighbours}
         self.links = {(r, j): LinkStats() for j, rs in self._listeners.items() for r in rs}
@@ -112,18 +114,27 @@ class NeighbourTable:
                 self.drops.count(source, exc.reason, exc.detail)
             return
         with self._cond:
-            # unsigned, a forger can pick any seq, but a plain replay of old bytes is still caught here
-            if env.seq + REPLAY_WINDOW < self._newest(source):
-                self.drops.count(source, Drop.REPLAY, f"seq {env.seq}")
+            verdict = self.window.admit(source, env.seq)
+            if isinstance(verdict, Drop):
+                self.drops.count(source, verdict, f"seq {env.seq}, newest {self.window.newest(source)}")
                 return
+            if verdict is Seq.RESTART:
+                self._forget_values(agent for agent, _ in entries)
             for agent, values in entries:
                 if agent in self.neighbour_ids:  # others are legitimate, just not listened to
                     self._store(self.column[agent], env.seq, env.t_sim, env.t_pub, values, recv_ns)
             if self._waiting:
                 self._cond.notify_all()
 
-    def _newest(self, agent: str) -> int:
-        return self._latest.get(self.column[agent], (-1,))[0]
+    def _forget_values(self, agents: Iterable[str]) -> None:
+        """What these senders said before their stream moved (`Seq.RESTART`): none of it is newer any more."""
+        for j in (self.column[a] for a in agents if a in self.neighbour_ids):
+            self._by_seq[j].clear()
+            self._latest.pop(j, None)
+            for r in self._listeners[j]:
+                if (r, j) in self._usable:
+                    self._usable[(r, j)] = {}
+                self._chosen.pop((r, j), None)
 
     def _store(self, j: int, seq: int, t_sim: float, t_pub: int, values: Values, recv_ns: int) -> None:
         past = self._by_seq[j]
@@ -228,6 +239,11 @@ class NeighbourTable:
                     self._latest.pop(j, None)
                 self._usable = {p: u for p, u in self._usable.items() if p[1] not in gone}
                 self._cond.notify_all()  # a loop waiting for a lost neighbour's value goes on without it
+
+    def joined_at(self, seq: int) -> None:
+        """This process joins a run already at step ``seq`` (a resumed one): its senders' windows start there."""
+        with self._cond:
+            self.window.anchor(self.ids, seq)
 
     def inputs_at(self, seq: int, timeout_s: float) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """Lockstep: every in-neighbour's value of exactly ``seq`` (waiting up to ``timeout_s`` for it to

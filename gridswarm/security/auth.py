@@ -3,7 +3,8 @@
 The MAC travels as the Zenoh attachment, so payloads (and recordings) are unchanged. Keys are generated per run
 by the launcher into a credentials file (mode 0600): each participant's own key, and the keys of the
 participants it must verify. A receiver rejects a message whose MAC is missing or wrong (``bad_mac``); replays
-are caught by seq (duplicates, and anything older than the newest seq − `REPLAY_WINDOW`).
+are caught by seq (duplicates, and anything older than the newest seq − `REPLAY_WINDOW`:
+`gridswarm.security.seqwindow`).
 
 What it does not do: a receiver holds its neighbours' keys, so it could forge their messages to others.
 Transport authentication (Zenoh usrpwd / TLS) is the layer that keeps outsiders off the bus entirely:
@@ -36,7 +37,6 @@ if TYPE_CHECKING:
     from gridswarm.config.scenario import Scenario
 
 MAC_BYTES = 16
-REPLAY_WINDOW = 64  # seqs older than the newest seen minus this are rejected as replays
 
 
 class CredentialsError(GridswarmError):

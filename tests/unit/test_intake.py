@@ -141,3 +141,16 @@ def test_a_malformed_state_is_counted(type_: str, body: dict, reason: str) -> No
     got, _ = intake()
     got.on_state(key(RUN, "kuramoto/1", "state"), encode(type_, "kuramoto/1", 1, 0.0, body), None)
     assert got.dropped() == {reason: 1} and got.seq_range(np.array([0])) == (-1, -1)
+
+
+def test_unsigned_a_forged_seq_far_ahead_moves_nothing() -> None:
+    """In real time the seq window holds; in lockstep no genuine state is ahead of the step the barrier awaits."""
+    got, _ = intake()
+    got.on_state(*state("kuramoto/2", 0, phase=0.1))
+    got.on_state(*state("kuramoto/2", 10**6, phase=3.0))
+    got.on_state(*state("kuramoto/2", 1, phase=0.2))
+    assert got.latest()["state"]["phase"][1] == 0.2 and got.dropped() == {"seq_jump": 1}
+    got.expect(2)
+    got.on_state(*state("kuramoto/3", 3, phase=3.0))  # inside the window, but no agent has tick 3 yet
+    assert got.dropped() == {"seq_jump": 2} and "kuramoto/3" in got.late()
+    assert got.taken()["kuramoto/2"] == (2, 1)
