@@ -2,7 +2,9 @@
 
 It mirrors mcap's writer lifecycle — start, add, finish — as a context manager. The layout it writes is the one
 `gridswarm.coordinator.record.reader` reads: one channel per key, msgpack messages, a jsonschema schema per message
-type, zstd chunks; payloads that fail `gridswarm.wire.decode` are kept verbatim on ``<key>#rejected``.
+type, zstd chunks; rejected payloads are kept verbatim on ``<key>#rejected`` — one channel per reason, named in
+its metadata (``reason``): those that fail `gridswarm.wire.decode` in `add`, and whatever its caller rejects
+(`reject`: the recorder admits like a receiver, `gridswarm.coordinator.record.admission`).
 
 Durability: a chunk is written and handed to the OS once it reaches ``chunk_bytes`` or once ``flush_s`` has passed
 since the previous one, so a kill -9 loses at most about ``flush_s`` of messages and the rest stays readable.
@@ -38,7 +40,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from gridswarm.coordinator.record.reader import MSGPACK, RAW, REJECTED_SUFFIX, RecordingError
-from gridswarm.wire import Rejected, decode, message_type
+from gridswarm.wire import Envelope, Rejected, decode, message_type
 
 __all__ = ["McapRecorder", "RecorderWriteError"]
 
@@ -93,7 +95,7 @@ class McapRecorder:
         self._file: IO[bytes] | None = None
         self._writer: Writer | None = None
         self._schemas: dict[str, int] = {}  # message type → schema id
-        self._channels: dict[tuple[str, str], int] = {}  # (key, message type or REJECTED_SUFFIX) → channel id
+        self._channels: dict[tuple[str, str], int] = {}  # (key, message type or REJECTED_SUFFIX + reason) → id
         self._per_key: Counter[str] = Counter()
         self._rejected: Counter[str] = Counter()
         self._bytes = 0
@@ -171,33 +173,50 @@ class McapRecorder:
         Returns True if it was a valid envelope; an invalid one is stored on ``key#rejected`` and counted by
         reason. After `finish` (messages still arriving during shutdown) it is dropped and counted.
         """
-        if isinstance(log_time_ns, bool) or not isinstance(log_time_ns, int) or not 0 <= log_time_ns <= _UINT64:
-            raise RecordingError(self.path, f"log_time_ns must be integer ns since the epoch, got {log_time_ns!r}")
-        if self._state == "new":
-            raise RecordingError(self.path, "add() before start(): use the recorder as a context manager")
         payload = bytes(payload)
+        self._check_add(log_time_ns)
+        try:
+            env = decode(payload)
+        except Rejected as exc:
+            self.reject(key, payload, log_time_ns, exc.reason.value)
+            return False
+        return self.add_envelope(key, payload, env, log_time_ns)
+
+    def add_envelope(self, key: str, payload: bytes, env: Envelope, log_time_ns: int) -> bool:
+        """Store a payload already decoded (and admitted) as ``env``; False if it was dropped after `finish`."""
+        self._check_add(log_time_ns)
         with self._writing() as writer:
             if writer is None:
                 self._dropped += 1
                 return False
             self._added += 1
-            try:
-                env = decode(payload)
-            except Rejected as exc:
-                self._rejected[exc.reason.value] += 1
-                channel = self._channel(writer, key, None)
-                writer.add_message(channel, log_time=log_time_ns, data=payload, publish_time=log_time_ns)
-                ok = False
-            else:
-                channel = self._channel(writer, key, env.type)
-                writer.add_message(
-                    channel, log_time=log_time_ns, data=payload, publish_time=env.t_pub, sequence=env.seq & _UINT32
-                )
-                self._per_key[key] += 1
-                ok = True
+            channel = self._channel(writer, key, env.type)
+            writer.add_message(channel, log_time=log_time_ns, data=payload, publish_time=env.t_pub,
+                               sequence=env.seq & _UINT32)
+            self._per_key[key] += 1
             self._bytes += len(payload)
             self._after_add(writer)
-            return ok
+            return True
+
+    def reject(self, key: str, payload: bytes, log_time_ns: int, reason: str) -> None:
+        """Keep a rejected payload verbatim on ``key#rejected``, on that key's channel for ``reason``."""
+        self._check_add(log_time_ns)
+        with self._writing() as writer:
+            if writer is None:
+                self._dropped += 1
+                return
+            self._added += 1
+            self._rejected[reason] += 1
+            channel = self._channel(writer, key, None, reason)
+            writer.add_message(channel, log_time=log_time_ns, data=payload, publish_time=log_time_ns)
+            self._bytes += len(payload)
+            self._after_add(writer)
+
+    def _check_add(self, log_time_ns: int) -> None:
+        if isinstance(log_time_ns, bool) or not isinstance(log_time_ns, int) or not 0 <= log_time_ns <= _UINT64:
+            raise RecordingError(self.path, f"log_time_ns must be integer ns since the epoch, got {log_time_ns!r}")
+        if self._state == "new":
+            raise RecordingError(self.path, "add() before start(): use the recorder as a context manager")
 
     def flush(self) -> None:
         """Write the chunk in progress now and hand everything to the OS."""
@@ -266,14 +285,16 @@ class McapRecorder:
                 if self._finish_deferred:
                     self._finish()
 
-    def _channel(self, writer: Writer, key: str, type_name: str | None) -> int:
-        """Channel for (key, type), registering the type's schema once. Several types on one key → several channels."""
-        slot = (key, type_name or REJECTED_SUFFIX)
+    def _channel(self, writer: Writer, key: str, type_name: str | None, reason: str = "") -> int:
+        """Channel for (key, type) — or, with no type, for the key's payloads rejected for ``reason`` —
+        registering the type's schema once. Several types on one key → several channels."""
+        slot = (key, type_name or REJECTED_SUFFIX + reason)
         channel = self._channels.get(slot)
         if channel is not None:
             return channel
         if type_name is None:
-            channel = writer.register_channel(key + REJECTED_SUFFIX, RAW, 0, {"gridswarm": "failed wire.decode"})
+            channel = writer.register_channel(key + REJECTED_SUFFIX, RAW, 0,
+                                              {"gridswarm": "rejected", "reason": reason})
         else:
             schema = self._schemas.get(type_name)
             if schema is None:

@@ -1,14 +1,20 @@
 """The recorder process: everything under ``gs/<run>/**`` into ``run.mcap``, nothing acknowledged lost.
 
-Zenoh callbacks only enqueue (sample key, bytes, receive time); the main thread writes, so chunk compression
-never stalls the network threads. When the coordinator announces the end, the recorder waits until it holds as
-many messages per key as every publisher says it sent (their closing reports carry the counts), then finishes
-the file. SIGTERM and SIGINT finish the file too: everything received up to then is in it. The signal handlers
-only set a flag, so a signal can never land inside a half-written MCAP record.
+Zenoh callbacks only enqueue (sample key, bytes, MAC, receive time); the main thread admits and writes, so chunk
+compression never stalls the network threads. It admits like a receiver (`gridswarm.coordinator.record.admission`):
+only messages of the plan's keys, of genuine sizes, authentic (signed, when the run signs) and new by seq reach
+their key's channel — so a signed run's recording, and its report, hold what the agents used, and a forged
+``coord.status`` ends nothing. Rejected payloads are kept apart on ``<key>#rejected`` (a channel per reason) up to
+``record.rejected_bytes``; unknown keys and oversize payloads are only counted. When the coordinator announces
+the end, the recorder waits until it has heard as many messages per key as every publisher says it sent (their
+closing reports carry the counts), then finishes the file. SIGTERM and SIGINT finish the file too: everything
+received up to then is in it. The signal handlers only set a flag, so a signal can never land inside a
+half-written MCAP record.
 
-When the disk refuses a write (full, over quota, I/O error) the recorder says so on stderr and publishes a
-``recorder.status`` "failed" with the reason, so the coordinator aborts the run with it; it then waits (bounded) for
-that abort and for the coordinator to leave, and exits non-zero. The file keeps its complete chunks.
+When the disk refuses a write (full, over quota, I/O error) the recorder publishes a ``recorder.status`` "failed"
+with the reason — first, since its own log may be on the same full disk — so the coordinator aborts the run with
+it, says so on stderr, waits (bounded) for that abort and for the coordinator to leave, and exits non-zero. The
+file keeps its complete chunks.
 """
 
 from __future__ import annotations
@@ -27,13 +33,14 @@ import zenoh
 
 from gridswarm import messages
 from gridswarm.config.scenario import Scenario
+from gridswarm.coordinator.record.admission import Admission, kept
 from gridswarm.coordinator.record.mcap_writer import McapRecorder, RecorderWriteError
 from gridswarm.coordinator.record.metadata import run_metadata, scenario_attachment
 from gridswarm.messages import RECORDER_STATUS
 from gridswarm.names import COORDINATOR, RECORDER, key, run_keys
 from gridswarm.participants import Membership, expected_participants
-from gridswarm.security.auth import credentials_of, transport_login
-from gridswarm.wire import Rejected, decode, encode
+from gridswarm.security.auth import mac_of, transport_login
+from gridswarm.wire import Drop, Rejected, encode
 
 FAIL_WAIT_S = 10.0  # at most this long for the coordinator to abort and leave once the recorder has failed
 
@@ -43,8 +50,11 @@ class RecorderNode:
         self.session = session
         self.scenario = scenario
         self.rec = rec
-        self.inbox: queue.SimpleQueue[tuple[str, bytes, int]] = queue.SimpleQueue()
-        self.received: Counter[str] = Counter()
+        self.admission = Admission(scenario)
+        self.inbox: queue.SimpleQueue[tuple[str, bytes, bytes | None, int]] = queue.SimpleQueue()
+        self.heard: Counter[str] = Counter()  # messages their key's participant sent, new or not
+        self.rejected: Counter[str] = Counter()  # by reason, kept or only counted
+        self.kept_bytes = 0  # of rejected payloads, on <key>#rejected
         self.promised: Counter[str] = Counter()
         self.reported: set[str] = set()
         self.end: dict[str, Any] | None = None
@@ -53,7 +63,7 @@ class RecorderNode:
     def __enter__(self) -> RecorderNode:
         self.sub = self.session.declare_subscriber(
             run_keys(self.scenario.run.name),
-            lambda s: self.inbox.put((str(s.key_expr), s.payload.to_bytes(), time.time_ns())),
+            lambda s: self.inbox.put((str(s.key_expr), s.payload.to_bytes(), mac_of(s), time.time_ns())),
         )
         expected = expected_participants(self.scenario)
         self.membership = Membership(self.session, self.scenario.run.name, RECORDER, expected)
@@ -63,20 +73,26 @@ class RecorderNode:
         self.membership.close()
         self.sub.undeclare()
 
-    def _write(self, key: str, payload: bytes, log_time_ns: int) -> None:
-        self.rec.add(key, payload, log_time_ns)
-        self.received[key] += 1
-        if not key.endswith("/status"):
-            return
+    def _write(self, key: str, payload: bytes, mac: bytes | None, log_time_ns: int) -> None:
         try:
-            env = decode(payload)
-        except Rejected:
+            env = self.admission.admit(key, payload, mac)
+            self.heard[key] += 1
+            self.admission.news(key, env)
+        except Rejected as exc:
+            self._reject(key, payload, log_time_ns, exc.reason)
             return
+        self.rec.add_envelope(key, payload, env, log_time_ns)
         if env.type in (messages.AGENT_STATUS.name, messages.STATUS.name):
             self.promised.update({k: int(v) for k, v in env.body.get("published_by_key", {}).items()})
             self.reported.add(env.src)
             if env.type == messages.STATUS.name:
                 self.end = env.body
+
+    def _reject(self, key: str, payload: bytes, log_time_ns: int, reason: Drop) -> None:
+        self.rejected[reason.value] += 1
+        if kept(reason) and self.kept_bytes + len(payload) <= self.scenario.record.rejected_bytes:
+            self.kept_bytes += len(payload)
+            self.rec.reject(key, payload, log_time_ns, reason.value)
 
     def drain(self, timeout_s: float) -> bool:
         try:
@@ -92,7 +108,7 @@ class RecorderNode:
 
     def missing(self) -> dict[str, int]:
         keys = set(self.promised)
-        return {k: self.promised[k] - self.received[k] for k in sorted(keys) if self.received[k] < self.promised[k]}
+        return {k: self.promised[k] - self.heard[k] for k in sorted(keys) if self.heard[k] < self.promised[k]}
 
     def record(self) -> None:
         """Write until the run's end is acknowledged (or the end timeout passes)."""
@@ -129,10 +145,11 @@ class RecorderNode:
         body = {"state": "failed", "reason": str(error)[:500], "kept_messages": error.kept_messages,
                 "lost_messages": error.lost_messages}
         payload = encode(RECORDER_STATUS.name, RECORDER, 0, 0.0, body)
-        credentials = credentials_of(self.scenario)
+        credentials = self.admission.credentials
         mac = credentials.sign(RECORDER, payload) if credentials is not None else None
         self.session.put(key(self.scenario.run.name, RECORDER, "status"), payload, attachment=mac,
                          congestion_control=zenoh.CongestionControl.BLOCK)
+        print(f"recorder: {error}; stopping the run", file=sys.stderr, flush=True)
         deadline = time.monotonic() + min(FAIL_WAIT_S, self.scenario.timing.end_timeout_s)
         while self.stop_signal is None and time.monotonic() < deadline:
             if self.end is not None and COORDINATOR not in self.membership.alive.present:
@@ -140,13 +157,20 @@ class RecorderNode:
             self.drain(0.05)  # the writer is closed: these are only read for the coordinator's status
 
     def report(self) -> dict[str, Any]:
+        """``recorded``: messages in the file (``accepted`` on their key's channel, the rest kept rejected);
+        ``rejected``: by reason, kept or not."""
+        stats = self.rec.stats()
         return {
-            "recorded": sum(self.received.values()),
-            "keys": len(self.received),
+            "recorded": stats["total"] + sum(stats["rejected"].values()),
+            "accepted": stats["total"],
+            "keys": len(stats["messages"]),
             "missing": self.missing(),
             "end": (self.end or {}).get("state", "none"),
             "stopped_by": self.stop_signal or "",
-            **{k: v for k, v in self.rec.stats().items() if k in ("rejected", "bytes")},
+            "rejected": dict(self.rejected),
+            "rejected_kept": sum(stats["rejected"].values()),
+            "rejected_kept_bytes": self.kept_bytes,
+            "bytes": stats["bytes"],
             **(self._failure() if self.rec.failure is not None else {}),
         }
 
@@ -173,7 +197,6 @@ def run_recorder(scenario: Scenario, out: Path) -> dict[str, Any]:
         try:
             node.record()
         except RecorderWriteError as exc:
-            print(f"recorder: {exc}; stopping the run", file=sys.stderr, flush=True)
             node.fail(exc)
             raise
         finally:

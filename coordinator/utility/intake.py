@@ -5,8 +5,9 @@ each float field's value — the *latest* values, which the family's utility, th
 A state not newer than its agent's newest is a duplicate or a replay: counted, not applied (on the state board
 the coordinator is every state's only receiver, so it is the one to tell). Unsigned, a seq must also pass the
 sender's seq window (`gridswarm.security.seqwindow`) and, in lockstep, not be ahead of the step the barrier
-waits for — no genuine state can be — so one forged seq cannot make the genuine ones look old. A batch is taken only on the key of a
-batching shard host of the process plan (`gridswarm.plan.ProcessPlan.batches`), for exactly its agents.
+waits for — no genuine state can be — so one forged seq cannot make the genuine ones look old. A batch is
+taken only on the key of a batching shard host of the process plan (`gridswarm.plan.ProcessPlan.batches`), for
+exactly its agents.
 
 The barrier counts the (channel, agent) states of step k still to come and calls ``on_complete`` once, when the
 last one arrives — not on each of the N (a thread switch per message is what a hub cannot afford). Agents it is

@@ -65,6 +65,8 @@ class RecordConfig(Strict):
     enabled: bool = True
     chunk_bytes: int = Field(256 * 1024, gt=0)
     flush_s: float = Field(0.5, gt=0, description="force a chunk out at least this often")
+    rejected_bytes: int = Field(4 * 1024 * 1024, ge=0, description="bytes of rejected payloads kept verbatim on "
+                                "<key>#rejected (the evidence of an attack); beyond that they are only counted")
 
 
 class SecurityConfig(Strict):

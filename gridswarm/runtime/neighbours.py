@@ -3,8 +3,9 @@
 Filled from Zenoh callbacks. Per neighbour it keeps the last few values by seq (lockstep asks for exactly step
 k−1, which a fast neighbour may already have overtaken with step k), the newest value and when it came, and
 link statistics per (receiving agent, source). Every sample passes `gridswarm.wire.decode` and the sender's
-seq window (`gridswarm.security.seqwindow`); a bad one is counted per source and reason and never raised. With emulated impairments (`gridswarm.impair`) each
-receiving row gets its own fate per message and its own choice of value (see that module for the rules).
+seq window (`gridswarm.security.seqwindow`); a bad one is counted per source and reason and never raised. With
+emulated impairments (`gridswarm.impair`) each receiving row gets its own fate per message and its own choice of
+value (see that module for the rules).
 """
 
 from __future__ import annotations
