@@ -30,6 +30,7 @@ from gridswarm.hardware.protocol import N_LED, Mode, Param, Report
 from gridswarm.names import alive_key, ready_key
 from gridswarm.participants import Membership, expected_participants
 from gridswarm.runtime.agent import Agent
+from gridswarm.security.auth import transport_login
 
 SIM_PER_BOARD_S = 3600.0  # simulated seconds per board second: a board second is a TCL hour
 STALE_S = 0.5  # wall s: an older report is not published (a hung board publishes nothing)
@@ -193,7 +194,11 @@ def run_bridge(scenario: Scenario, board: Board, ids: Sequence[str],
     if board.wait_report(scenario.timing.join_timeout_s) is None:
         raise GridswarmError(f"no report from the board on {board.link.port} within "
                              f"{scenario.timing.join_timeout_s:g} s ({board.link.last_error or 'port open, silent'})")
-    with open_session(scenario.bus) as session, BoardAgent(session, scenario, ids, board, sim_per_board_s) as agent:
+    login = transport_login(scenario, ids[0])  # the process's transport identity is its first agent's
+    with (
+        open_session(scenario.bus, login=login) as session,
+        BoardAgent(session, scenario, ids, board, sim_per_board_s) as agent,
+    ):
         statuses = agent.run_to_end()
         return {"board": board.stats(), "stale_steps": agent.stale_steps, "agents": statuses}
 

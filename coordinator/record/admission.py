@@ -107,15 +107,26 @@ class Admission:
 
     def admit(self, key_expr: str, payload: bytes, mac: bytes | None) -> Envelope:
         """The envelope of a message the key's participant sent (rules 1 to 3); raises `Rejected` with the reason."""
+        rule = self._rule(key_expr, payload)
+        env = authentic(payload, mac, rule.sender, self.credentials, rule.max_bytes)
+        if env.type not in rule.types:
+            raise Rejected(Drop.UNKNOWN_TYPE, f"{env.type} on {key_expr}")
+        return env
+
+    def signed(self, key_expr: str, payload: bytes, mac: bytes | None) -> None:
+        """Rules 1 and 2 and, when the run signs, the MAC — no decoding, for an observer that decodes in bulk
+        itself (the live viewer); raises `Rejected` with the reason."""
+        rule = self._rule(key_expr, payload)
+        if self.credentials is not None and not self.credentials.verify(rule.sender, payload, mac):
+            raise Rejected(Drop.BAD_MAC, f"missing or wrong MAC on {key_expr}")
+
+    def _rule(self, key_expr: str, payload: bytes) -> _Key:
         rule = self._keys.get(key_expr)
         if rule is None:
             raise Rejected(Drop.UNKNOWN_KEY, key_expr[:200])
         if len(payload) > rule.max_bytes:
             raise Rejected(Drop.OVERSIZE, f"{len(payload)} bytes > {rule.max_bytes} on {key_expr}")
-        env = authentic(payload, mac, rule.sender, self.credentials, rule.max_bytes)
-        if env.type not in rule.types:
-            raise Rejected(Drop.UNKNOWN_TYPE, f"{env.type} on {key_expr}")
-        return env
+        return rule
 
     def news(self, key_expr: str, env: Envelope) -> None:
         """Rule 4, for an admitted envelope: raises `Rejected` for a seq a receiver would not take again."""

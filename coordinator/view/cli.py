@@ -70,7 +70,7 @@ def view(
             if sink.web_url:
                 typer.echo(f"web viewer: {sink.web_url}", err=True)
             out = run_viewer(bus, run_id, sink, until_end=not (web if stay is None else stay), duration_s=duration,
-                             flush_s=flush_s, ready_file=ready_file)
+                             flush_s=flush_s, ready_file=ready_file, scenario=sc)
     except GridswarmError as exc:
         fail(exc)
     text = json.dumps(out)

@@ -4,7 +4,10 @@ Shaped like the recorder (`record_node`): the Zenoh callback only enqueues (key,
 thread decodes — per key, a batch at a time, with the replay's column decoder (`replay_decode`) — converts with
 `rerun_convert` (the code replay uses) and sends a batch every ``flush_s``. It is
 not a participant: it declares no liveliness token, so the lockstep barrier never waits for it, and a viewer
-that starts late simply misses what was published before its subscriber was known.
+that starts late simply misses what was published before its subscriber was known. Given the run's scenario it
+shows only what the run's receivers would take: keys of the plan, genuine sizes and, when the run signs, valid
+MACs (`gridswarm.coordinator.record.admission`) — so a forged ``coord.status`` does not end it — and it logs in
+to the run's router as the read-only ``viewer`` when the run authenticates its transport.
 
 Lag is measured per message as (time its batch was handed to Rerun − sender's ``t_pub``); the backlog is the
 queue length at each drain. Both go into the closing report, so "keeps up" is a number, not an impression.
@@ -21,18 +24,24 @@ from collections import defaultdict
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import zenoh
 
 from gridswarm import messages
+from gridswarm.coordinator.record.admission import Admission
 from gridswarm.coordinator.record.bulk import joined
 from gridswarm.coordinator.record.columns import state_columns
 from gridswarm.coordinator.view.convert import Converter
 from gridswarm.coordinator.view.rerun_sink import Sink
-from gridswarm.names import COORDINATOR, alive_key, coord_key, run_keys
+from gridswarm.names import COORDINATOR, VIEWER, alive_key, coord_key, run_keys
+from gridswarm.security.auth import mac_of, transport_login
 from gridswarm.wire import DropCounter, Rejected, decode, source_of
+
+if TYPE_CHECKING:
+    from gridswarm.bus import Login
+    from gridswarm.config.scenario import Scenario
 
 END_GRACE_S = 0.5  # after the coordinator's end, stragglers (last link reports) still get this long
 BUSY_FACTOR = 4.0  # the next flush waits at least this many times the CPU time the last one took…
@@ -76,12 +85,14 @@ class LagStats:
 class ViewerNode:
     """Use as a context manager: entering declares the subscriber, leaving undeclares it."""
 
-    def __init__(self, session: zenoh.Session, run: str, sink: Sink, flush_s: float = 0.2) -> None:
+    def __init__(self, session: zenoh.Session, run: str, sink: Sink, flush_s: float = 0.2,
+                 admission: Admission | None = None) -> None:
         self.session = session
         self.run = run
         self.sink = sink
         self.flush_s = flush_s
-        self.inbox: queue.SimpleQueue[tuple[str, bytes, int]] = queue.SimpleQueue()
+        self.admission = admission
+        self.inbox: queue.SimpleQueue[tuple[str, bytes, bytes | None, int]] = queue.SimpleQueue()
         self.conv = Converter()
         self.drops = DropCounter()
         self.stats = LagStats()
@@ -97,7 +108,8 @@ class ViewerNode:
 
     def __enter__(self) -> ViewerNode:
         self.sub = self.session.declare_subscriber(
-            run_keys(self.run), lambda s: self.inbox.put((str(s.key_expr), s.payload.to_bytes(), time.time_ns()))
+            run_keys(self.run),
+            lambda s: self.inbox.put((str(s.key_expr), s.payload.to_bytes(), mac_of(s), time.time_ns())),
         )
         # The end of the run is the coordinator's status message, or its alive token going away (a put can be
         # dropped on a congested link; a liveliness DELETE is not). Watching tokens makes nobody wait for us.
@@ -117,20 +129,31 @@ class ViewerNode:
     def _take_inbox(self, timeout_s: float) -> None:
         """Move what has arrived to the per-key lists; decoding waits for the flush (one batch per key)."""
         try:
-            item: tuple[str, bytes, int] | None = self.inbox.get(timeout=timeout_s)
+            item: tuple[str, bytes, bytes | None, int] | None = self.inbox.get(timeout=timeout_s)
         except queue.Empty:
             return
         self.stats.backlog.append(self.inbox.qsize())
         raw = self._raw
         while item is not None:
-            payloads, walls = raw[item[0]]
-            payloads.append(item[1])
-            walls.append(item[2])
             self.received += 1
+            if self._admitted(*item[:3]):
+                payloads, walls = raw[item[0]]
+                payloads.append(item[1])
+                walls.append(item[3])
             try:
                 item = self.inbox.get_nowait()
             except queue.Empty:
                 item = None
+
+    def _admitted(self, key: str, payload: bytes, mac: bytes | None) -> bool:
+        if self.admission is None:
+            return True
+        try:
+            self.admission.signed(key, payload, mac)
+        except Rejected as exc:
+            self.drops.count(source_of(payload), exc.reason, exc.detail)
+            return False
+        return True
 
     def _convert(self) -> None:
         """Per key: a batch of uniform, valid state messages is decoded whole (the replay's column decoder, with
@@ -212,12 +235,12 @@ class ViewerNode:
 
 
 @contextlib.contextmanager
-def _session(bus: Any) -> Iterator[zenoh.Session]:
+def _session(bus: Any, login: Login | None) -> Iterator[zenoh.Session]:
     """`gridswarm.bus.open_session`'s session, but retrying the rendezvous every ≤ 250 ms: a viewer usually starts
     before the run and must not sit out its first seconds in Zenoh's default back-off (1 s, doubling)."""
     from gridswarm.bus import BusError, zenoh_config
 
-    conf = zenoh_config(bus, "member")
+    conf = zenoh_config(bus, "member", login=login)
     conf.insert_json5("connect/retry", json.dumps(CONNECT_RETRY))
     try:
         session = zenoh.open(conf)
@@ -230,13 +253,17 @@ def _session(bus: Any) -> Iterator[zenoh.Session]:
 
 
 def run_viewer(bus: Any, run: str, sink: Sink, *, until_end: bool = True, duration_s: float | None = None,
-               flush_s: float = 0.2, ready_file: Path | None = None) -> dict[str, Any]:
+               flush_s: float = 0.2, ready_file: Path | None = None,
+               scenario: Scenario | None = None) -> dict[str, Any]:
     """Program of the viewer process. SIGINT/SIGTERM end the watch; what was received is still sent.
 
     ``ready_file`` is written once the subscriber is declared, so whoever starts the run can wait for the viewer
-    without the viewer becoming a participant the run waits for.
+    without the viewer becoming a participant the run waits for. ``scenario``: the run's, to admit only what its
+    receivers would (and to log in, when the run authenticates its transport).
     """
-    with _session(bus) as session, ViewerNode(session, run, sink, flush_s) as node:
+    admission = Admission(scenario) if scenario is not None and scenario.run.name == run else None
+    login = transport_login(scenario, VIEWER) if scenario is not None else None
+    with _session(bus, login) as session, ViewerNode(session, run, sink, flush_s, admission) as node:
         def stop(signum: int, frame: object) -> None:
             node.stop_signal = signal.Signals(signum).name
 
