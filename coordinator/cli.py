@@ -55,19 +55,21 @@ def run(
     from gridswarm.config.environ import out_dir, scenario_args
     from gridswarm.coordinator.launch.launcher import launch, merge_recorder_report, resolve
     from gridswarm.coordinator.report.summary_table import print_summary
+    from gridswarm.lifeline import stopped_by
 
     if net is not None:
         set_ = [*(set_ or []), f"net.mode={net}"]
     try:
-        out = out_dir(out, Path("gridswarm-run"))
-        path, overrides = scenario_args(scenario, set_)
-        resolved = resolve(path, mode, overrides)  # type: ignore[arg-type]
-        sinks = (["--spawn"] if view else []) + (["--save", str(out / "run.rrd")] if save_rrd else [])
-        summary = launch(resolved, out, timeout, view=sinks or None)
+        with stopped_by() as signals:  # SIGTERM and SIGHUP stop the swarm as Ctrl-C does
+            out = out_dir(out, Path("gridswarm-run"))
+            path, overrides = scenario_args(scenario, set_)
+            resolved = resolve(path, mode, overrides)  # type: ignore[arg-type]
+            sinks = (["--spawn"] if view else []) + (["--save", str(out / "run.rrd")] if save_rrd else [])
+            summary = launch(resolved, out, timeout, view=sinks or None)
     except KeyboardInterrupt:
         with contextlib.suppress(GridswarmError):
             merge_recorder_report(out or Path("gridswarm-run"))
-        typer.echo("interrupted; every process stopped", err=True)
+        typer.echo(f"interrupted by {signals[0] if signals else 'SIGINT'}; every process stopped", err=True)
         raise typer.Exit(130) from None
     except GridswarmError as exc:
         _fail(exc)
@@ -205,6 +207,9 @@ _register_commands()
 
 
 def main() -> None:
+    from gridswarm.lifeline import follow_launcher
+
+    follow_launcher()  # a child of `gridswarm run` leaves when the launcher dies
     try:
         app()
     except GridswarmError as exc:  # pragma: no cover - typer already routes most

@@ -34,6 +34,7 @@ from gridswarm.coordinator.launch.children import (
 )
 from gridswarm.coordinator.launch.faults import Faults
 from gridswarm.errors import GridswarmError, ProcessFailedError, RunAborted
+from gridswarm.lifeline import launched_environ
 from gridswarm.plan import ProcessPlan
 
 if TYPE_CHECKING:
@@ -93,8 +94,9 @@ class Swarm:
         log_path = self.out / "logs" / f"{name.replace('/', '-')}.log"
         log = log_path.open("ab" if again else "wb")
         # GRIDSWARM_* are already in the resolved scenario file; applied again they would undo its unique run id.
-        env = {**child_environ(), "PYTHONUNBUFFERED": "1"}
-        # A new session: the launcher alone decides when and how its children are signalled.
+        env = {**launched_environ(child_environ()), "PYTHONUNBUFFERED": "1"}
+        # A new session: the launcher alone decides when and how its children are signalled; should it die
+        # without doing so, each child leaves by itself (gridswarm.lifeline).
         command = gridswarm_command(*args) if self.net is None else self.net.wrap(gridswarm_command(*args))
         proc = subprocess.Popen(
             command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,

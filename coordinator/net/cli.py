@@ -107,7 +107,7 @@ def register(app: typer.Typer) -> None:
     def clean(all_: Annotated[bool, typer.Option("--all", help="also networks whose owner still runs")] = False,
               ) -> None:
         """Remove what crashed runs left behind (namespaces named gs-…, their relays and nft tables)."""
-        from gridswarm.coordinator.net.netns import live_networks, tear_down
+        from gridswarm.coordinator.net.netns import clean_stale, live_networks, tear_down
 
-        removed = [ns for n in live_networks() if all_ or n["stale"] for ns in tear_down(n["tag"])]
+        removed = [ns for n in live_networks() for ns in tear_down(n["tag"])] if all_ else clean_stale()
         typer.echo(f"removed {len(removed)} namespaces" + (f": {', '.join(removed)}" if removed else ""))

@@ -272,7 +272,10 @@ def _alive(pid: int | None) -> bool:
         return False
     except PermissionError:
         return True
-    return True
+    try:  # a killed owner its parent has not reaped yet is a zombie: gone all the same
+        return Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0] != "Z"
+    except (OSError, IndexError):
+        return False
 
 
 def live_networks() -> list[dict[str, Any]]:
@@ -287,3 +290,9 @@ def live_networks() -> list[dict[str, Any]]:
     for net in found.values():
         net["stale"] = net["owner"] == -1 or not _alive(net["owner"])
     return list(found.values())
+
+
+def clean_stale() -> list[str]:
+    """Tear down every network whose owner is gone (a launcher killed by SIGKILL cannot); returns the
+    namespaces removed. `gridswarm net clean` does this on demand, every real network's start does it first."""
+    return [ns for n in live_networks() if n["stale"] for ns in tear_down(n["tag"])]

@@ -58,6 +58,7 @@ from gridswarm.coordinator.net.relay import Hold, Jitter, RelayLink
 from gridswarm.errors import GridswarmError
 from gridswarm.family import family
 from gridswarm.impair import Impairment
+from gridswarm.lifeline import launched_environ
 from gridswarm.plan import ProcessPlan
 
 SUBNET = ipaddress.ip_network("10.77.0.0/16")  # inside the run's namespaces only; one /30 per uplink
@@ -288,7 +289,7 @@ class RealNetwork:
                               str(self.dir / "relay.json"))
         with log_path.open("wb") as log:  # the child keeps its own descriptor
             self.relay = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                          start_new_session=True)
+                                          start_new_session=True, env=launched_environ(os.environ))
         deadline = time.monotonic() + READY_TIMEOUT_S
         while not log_path.read_text(errors="replace").startswith("ready"):
             if self.relay.poll() is not None or time.monotonic() > deadline:
@@ -360,5 +361,8 @@ def _sigint_deferred() -> Iterator[None]:
 
 
 def real_network(scenario: Scenario, out: Path) -> RealNetwork:
-    """``with real_network(scenario, out) as net:`` — the scenario's real network for this process's lifetime."""
+    """``with real_network(scenario, out) as net:`` — the scenario's real network for this process's lifetime.
+    What runs whose launcher was killed left behind goes first, saying so."""
+    if removed := netns.clean_stale():
+        print(f"removed {len(removed)} namespaces left by runs that are gone: {', '.join(removed)}", file=sys.stderr)
     return RealNetwork(plan(scenario), out, owner=os.getpid())

@@ -20,8 +20,10 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import os
 import signal
 import socket
+import subprocess
 import sys
 import threading
 from collections.abc import Sequence
@@ -33,6 +35,7 @@ import numpy as np
 
 from gridswarm.config.scenario import LinkRule
 from gridswarm.impair import jitter  # one definition of the jitter distributions for emulated and real links
+from gridswarm.lifeline import follow_launcher, outlived
 from gridswarm.runtime.links import LinkStats
 
 CHUNK = 65536
@@ -229,6 +232,10 @@ class Relay:
 def main(argv: Sequence[str]) -> None:
     """``python -m gridswarm.coordinator.net.relay SPEC.json [STATS.json]``: SPEC holds
     ``{"links": [RelayLink, …]}``."""
+    launcher = follow_launcher()  # it stops with the launcher that started it
+    # the launcher's mount and network namespaces, held from now on: should it die by SIGKILL, `net clean` runs
+    # from there (the relay's own namespace is one of those to delete)
+    home = {ns: os.open(f"/proc/{launcher}/ns/{ns}", os.O_RDONLY) for ns in ("mnt", "net")} if launcher else {}
     spec = json.loads(Path(argv[0]).read_text())
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
@@ -240,6 +247,11 @@ def main(argv: Sequence[str]) -> None:
         stats = relay.stats()
     if len(argv) > 1:
         Path(argv[1]).write_text(json.dumps(stats, indent=2))
+    if outlived(launcher):  # SIGKILLed, it cannot take the network down: `net clean` does, from its side
+        subprocess.Popen(["nsenter", f"--mount=/proc/self/fd/{home['mnt']}", f"--net=/proc/self/fd/{home['net']}",
+                          sys.executable, "-m", "gridswarm", "net", "clean"], pass_fds=tuple(home.values()),
+                         start_new_session=True, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
 
 
 if __name__ == "__main__":

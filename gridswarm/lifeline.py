@@ -1,0 +1,73 @@
+"""A launched process never outlives its launcher, however the launcher ends — SIGKILL included.
+
+The launcher starts each child in its own session (so a terminal's Ctrl-C reaches the launcher alone, which then
+stops the children in order) and names itself in `LAUNCHER_PID`. A child calls `follow_launcher` first thing: the
+kernel then sends it SIGTERM when the launcher dies (``PR_SET_PDEATHSIG``), and SIGTERM stops it like SIGINT — the
+coordinator still writes its summary, the recorder finishes its file. A launcher that died before the child got
+that far is caught by comparing the parent's pid.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import signal
+from collections.abc import Iterator, Mapping
+
+__all__ = ["LAUNCHER_PID", "STOP_SIGNALS", "follow_launcher", "launched_environ", "outlived", "stopped_by"]
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # Ctrl-C, `kill`, a closed terminal or SSH
+
+# not GRIDSWARM_*: those are scenario settings (gridswarm.config.environ), and this one is no setting
+LAUNCHER_PID = "GS_LAUNCHER_PID"
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def launched_environ(environ: Mapping[str, str]) -> dict[str, str]:
+    """``environ`` for a child of this process that must leave when this process dies."""
+    return {**environ, LAUNCHER_PID: str(os.getpid())}
+
+
+def follow_launcher(environ: Mapping[str, str] | None = None) -> int | None:
+    """When started by a launcher (`LAUNCHER_PID` set): SIGTERM on its death, and SIGTERM handled like SIGINT
+    unless the program installs its own handler later. Returns the launcher's pid (None: no launcher)."""
+    environ = os.environ if environ is None else environ
+    launcher = environ.get(LAUNCHER_PID, "")
+    if environ is os.environ:  # this process's own children follow it, not its launcher
+        os.environ.pop(LAUNCHER_PID, None)
+    if not launcher.isdigit():
+        return None
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, signal.default_int_handler)  # KeyboardInterrupt: the programs' one way out
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0) != 0:
+        raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
+    if os.getppid() != int(launcher):  # it died before the line above: the kernel will not tell us
+        os.kill(os.getpid(), signal.SIGTERM)
+    return int(launcher)
+
+
+def outlived(launcher: int | None) -> bool:
+    """Whether the launcher this process followed is gone (its children were re-parented)."""
+    return launcher is not None and os.getppid() != launcher
+
+
+@contextlib.contextmanager
+def stopped_by() -> Iterator[list[str]]:
+    """The launcher's side (main thread): each of `STOP_SIGNALS` ends the block as Ctrl-C does, by raising
+    KeyboardInterrupt — once: a second signal, while the children are being stopped, is only noted, so it cannot
+    cut that short and orphan them. Yields the names of the signals that came, in order."""
+    got: list[str] = []
+
+    def interrupt(signum: int, _frame: object) -> None:
+        got.append(signal.Signals(signum).name)
+        if len(got) == 1:
+            raise KeyboardInterrupt
+
+    previous = {sig: signal.signal(sig, interrupt) for sig in STOP_SIGNALS}
+    try:
+        yield got
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
