@@ -59,6 +59,7 @@ def run(
 
     if net is not None:
         set_ = [*(set_ or []), f"net.mode={net}"]
+    resolved = None
     try:
         with stopped_by() as signals:  # SIGTERM and SIGHUP stop the swarm as Ctrl-C does
             out = out_dir(out, Path("gridswarm-run"))
@@ -67,8 +68,9 @@ def run(
             sinks = (["--spawn"] if view else []) + (["--save", str(out / "run.rrd")] if save_rrd else [])
             summary = launch(resolved, out, timeout, view=sinks or None)
     except KeyboardInterrupt:
-        with contextlib.suppress(GridswarmError):
-            merge_recorder_report(out or Path("gridswarm-run"))
+        if resolved is not None:
+            with contextlib.suppress(GridswarmError):
+                merge_recorder_report(out or Path("gridswarm-run"), resolved.run.name)
         typer.echo(f"interrupted by {signals[0] if signals else 'SIGINT'}; every process stopped", err=True)
         raise typer.Exit(130) from None
     except GridswarmError as exc:

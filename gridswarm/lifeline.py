@@ -13,7 +13,9 @@ import contextlib
 import ctypes
 import os
 import signal
+import sys
 from collections.abc import Iterator, Mapping
+from typing import Any, TextIO
 
 __all__ = ["LAUNCHER_PID", "STOP_SIGNALS", "follow_launcher", "launched_environ", "outlived", "stopped_by"]
 
@@ -31,7 +33,8 @@ def launched_environ(environ: Mapping[str, str]) -> dict[str, str]:
 
 def follow_launcher(environ: Mapping[str, str] | None = None) -> int | None:
     """When started by a launcher (`LAUNCHER_PID` set): SIGTERM on its death, and SIGTERM handled like SIGINT
-    unless the program installs its own handler later. Returns the launcher's pid (None: no launcher)."""
+    unless the program installs its own handler later; stdout and stderr (logs in the run's folder) lose what a
+    full disk refuses instead of raising. Returns the launcher's pid (None: no launcher)."""
     environ = os.environ if environ is None else environ
     launcher = environ.get(LAUNCHER_PID, "")
     if environ is os.environ:  # this process's own children follow it, not its launcher
@@ -45,7 +48,33 @@ def follow_launcher(environ: Mapping[str, str] | None = None) -> int | None:
         raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
     if os.getppid() != int(launcher):  # it died before the line above: the kernel will not tell us
         os.kill(os.getpid(), signal.SIGTERM)
+    sys.stdout, sys.stderr = _LossyLog(sys.stdout), _LossyLog(sys.stderr)  # type: ignore[assignment]
     return int(launcher)
+
+
+class _LossyLog:
+    """A launched child's stdout or stderr (a log file in the run's folder): a line the disk refuses is lost
+    and counted — never an exception in the middle of a run because its log's disk is full."""
+
+    def __init__(self, stream: TextIO) -> None:
+        self._stream = stream
+        self.lost = 0
+
+    def write(self, text: str) -> int:
+        try:
+            return self._stream.write(text)
+        except OSError:
+            self.lost += 1
+            return len(text)
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()
+        except OSError:
+            self.lost += 1
+
+    def __getattr__(self, name: str) -> Any:  # encoding, fileno, isatty …: the stream's own
+        return getattr(self._stream, name)
 
 
 def outlived(launcher: int | None) -> bool:

@@ -7,7 +7,6 @@ previous step — and hands every state, in the agents' own envelopes, straight 
 
 from __future__ import annotations
 
-import json
 import os
 import socket
 import time
@@ -20,6 +19,7 @@ import numpy as np
 from gridswarm.config.scenario import Scenario
 from gridswarm.coordinator.record.mcap_writer import McapRecorder
 from gridswarm.coordinator.record.metadata import run_metadata, scenario_attachment
+from gridswarm.coordinator.utility.summary import save_summary
 from gridswarm.family import Family, Population, Published, bodies, family
 from gridswarm.impair import EngineExchange, impairment
 from gridswarm.names import key
@@ -114,5 +114,5 @@ def run_engine(scenario: Scenario, out: Path) -> dict[str, Any]:
         "recorder": {"recorded": stats.get("total", 0), "missing": {}, "end": "done",
                      "rejected": stats.get("rejected", {}), "bytes": stats.get("bytes", 0)},
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    save_summary(out, summary)
     return summary

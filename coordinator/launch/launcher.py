@@ -24,6 +24,7 @@ import tomli_w
 from gridswarm.bus import free_tcp_endpoint
 from gridswarm.config.environ import EnvConfig, child_environ
 from gridswarm.config.scenario import BusConfig, Mode, Scenario, apply_override, load_scenario, scenario_to_dict
+from gridswarm.coordinator.disk import disk_of, find, free_bytes
 from gridswarm.coordinator.launch.children import (
     Child,
     gridswarm_command,
@@ -33,6 +34,7 @@ from gridswarm.coordinator.launch.children import (
     wait_listening,
 )
 from gridswarm.coordinator.launch.faults import Faults
+from gridswarm.coordinator.utility.summary import save_summary
 from gridswarm.errors import GridswarmError, ProcessFailedError, RunAborted
 from gridswarm.lifeline import launched_environ
 from gridswarm.plan import ProcessPlan
@@ -41,6 +43,7 @@ if TYPE_CHECKING:
     from gridswarm.coordinator.net.plan import RealNetwork
 
 GRACE_S = 5.0
+FULL_DISK_BYTES = 64 * 1024  # less free than this on the run's disk, and a child's failure is put down to it
 
 
 def new_run_id(name: str) -> str:
@@ -154,7 +157,8 @@ class Swarm:
                         print(f"{child.name} exited with code {code}; the run continues without it", file=sys.stderr)
                         waited.remove(child)
                         continue
-                    raise ProcessFailedError(child.name, code, child.tail())
+                    raise (failed_on_full_disk(child.name, code, self.out, self.scenario.run.name)
+                           or ProcessFailedError(child.name, code, child.tail()))
             if all(c.proc.poll() == 0 for c in waited):
                 return
             if all(c.proc.poll() == 0 for c in core):
@@ -214,16 +218,30 @@ def with_new_credentials(scenario: Scenario, path: Path) -> Scenario:
     return scenario_from_dict(data, source=scenario.source, text=tomli_w.dumps(_without_none(data)))
 
 
-def merge_recorder_report(out: Path) -> dict[str, Any]:
-    summary_path = out / "summary.json"
-    if not summary_path.exists():
-        raise GridswarmError(f"the coordinator wrote no {summary_path}")
+def merge_recorder_report(out: Path, run_id: str) -> dict[str, Any]:
+    """The coordinator's summary with the recorder's report in it, wherever each was written (a full disk sends
+    them elsewhere, `gridswarm.coordinator.disk`); saved back whole."""
+    summary_path = find(out / "summary.json", run_id)
+    if summary_path is None:
+        raise GridswarmError(f"the coordinator wrote no {out / 'summary.json'}")
     summary = json.loads(summary_path.read_text())
-    rec_path = out / "recorder.json"
-    if rec_path.exists():
+    if (rec_path := find(out / "recorder.json", run_id)) is not None:
         summary["recorder"] = json.loads(rec_path.read_text())
-    summary_path.write_text(json.dumps(summary, indent=2))
+    save_summary(out, summary)
     return summary
+
+
+def failed_on_full_disk(name: str, code: int | None, out: Path, run_id: str) -> RunAborted | None:
+    """A child that exits badly while the run's disk is full most likely died of it (a log line it could not
+    write, a file): the error says so, and where the summary went — else None."""
+    try:
+        if free_bytes(out) >= FULL_DISK_BYTES:
+            return None
+    except OSError:
+        return None
+    where = find(out / "summary.json", run_id)
+    return RunAborted(f"{name} exited with code {code} while {disk_of(out)} is full: the run's logs and files "
+                      "need room there; " + (f"the summary is in {where}" if where else "no summary was written"))
 
 
 def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0, view: list[str] | None = None) -> dict[str, Any]:
@@ -263,7 +281,7 @@ def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0, view: list[s
             swarm.finish_viewer()
         finally:
             swarm.stop()
-    summary = merge_recorder_report(out)
+    summary = merge_recorder_report(out, scenario.run.name)
     if scenario.attack:  # the attacker's counts, the receivers' detections, the recording's audit
         from gridswarm.coordinator.launch.attacks import merge_attacks
 
@@ -272,5 +290,5 @@ def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0, view: list[s
     summary["faults"] = swarm.faults.report()  # respawned processes, scheduled faults as they fired
     if network is not None:
         summary["net"] = network.report  # plan, IP drops and TCP retransmissions per namespace, relay holds
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    save_summary(out, summary)
     return summary

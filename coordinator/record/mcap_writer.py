@@ -39,6 +39,7 @@ from mcap.records import Message
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from gridswarm.coordinator.disk import disk_of
 from gridswarm.coordinator.record.reader import MSGPACK, RAW, REJECTED_SUFFIX, RecordingError
 from gridswarm.wire import Envelope, Rejected, decode, message_type
 
@@ -62,9 +63,9 @@ class RecorderWriteError(RecordingError):
         self.kept_messages = kept_messages  # messages in the file's complete chunks
         self.lost_messages = lost_messages  # received, but in no complete chunk
         super().__init__(
-            path, f"cannot write ({self.errno_name}: {exc.strerror or exc}); the file keeps {kept_messages} messages "
-            f"in the complete chunks of its {kept_bytes} bytes (`gridswarm recover` reads them); {lost_messages} "
-            "received messages are lost")
+            path, f"cannot write ({self.errno_name}: {exc.strerror or exc}) on {disk_of(path)}; the file keeps "
+            f"{kept_messages} messages in the complete chunks of its {kept_bytes} bytes (`gridswarm recover` reads "
+            f"them); {lost_messages} received messages are lost")
 
 
 class McapRecorder:

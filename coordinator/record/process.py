@@ -33,6 +33,7 @@ import zenoh
 
 from gridswarm import messages
 from gridswarm.config.scenario import Scenario
+from gridswarm.coordinator.disk import DiskError, write_or_fallback
 from gridswarm.coordinator.record.admission import Admission, kept
 from gridswarm.coordinator.record.mcap_writer import McapRecorder, RecorderWriteError
 from gridswarm.coordinator.record.metadata import run_metadata, scenario_attachment
@@ -201,10 +202,6 @@ def run_recorder(scenario: Scenario, out: Path) -> dict[str, Any]:
             raise
         finally:
             report = node.report()
-            try:
-                (out / "recorder.json").write_text(json.dumps(report, indent=2))
-            except OSError as exc:  # the same full disk, perhaps: the report still goes to stdout/stderr
-                with contextlib.suppress(OSError):
-                    (out / "recorder.json").unlink()  # no half-written report
-                print(f"recorder: cannot write {out / 'recorder.json'}: {exc.strerror}", file=sys.stderr)
+            with contextlib.suppress(DiskError):  # no place took it: the report still goes to stdout
+                write_or_fallback(out / "recorder.json", json.dumps(report, indent=2), scenario.run.name)
     return report

@@ -6,18 +6,44 @@ publish times, attachments, metadata — and written again with a summary sectio
 
 from __future__ import annotations
 
+import contextlib
+import os
 from pathlib import Path
 
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
+from gridswarm.coordinator.disk import describe_room, disk_of, places_with_room
 from gridswarm.coordinator.record.reader import is_complete, scan_records
+from gridswarm.errors import GridswarmError
+
+
+class RecoverWriteError(GridswarmError):
+    """The rebuilt file did not fit where it was to go; names the disk and folders with room for it."""
+
+    def __init__(self, out: Path, exc: OSError, needed: int) -> None:
+        room = describe_room(places_with_room(needed))
+        super().__init__(f"cannot write {out} ({exc.strerror or exc}) on {disk_of(out)}; nothing was left there. "
+                         f"Give --out a folder with room for about {needed} bytes: {room}")
 
 
 def recover(damaged: Path, out: Path) -> dict[str, int]:
-    """Write ``out`` from ``damaged``; returns counts of what was carried over."""
+    """Write ``out`` from ``damaged`` — whole or not at all (a temporary file renamed into place); returns
+    counts of what was carried over. Raises `RecoverWriteError` naming the disk when it does not fit."""
     if out.resolve() == damaged.resolve():
-        raise ValueError("recover writes a new file; give another --out")
+        raise GridswarmError("recover writes a new file; give another --out")
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+    try:
+        counts = _rebuild(damaged, tmp)
+        os.replace(tmp, out)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise RecoverWriteError(out, exc, damaged.stat().st_size) from None
+    return counts
+
+
+def _rebuild(damaged: Path, out: Path) -> dict[str, int]:
     counts = {"schemas": 0, "channels": 0, "messages": 0, "attachments": 0, "metadata": 0,
               "was_complete": int(is_complete(damaged))}
     schema_ids: dict[int, int] = {0: 0}

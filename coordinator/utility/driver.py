@@ -14,7 +14,9 @@ and `gather` — holds no lock while it reads them: it takes a `Wakeup` mark, re
 
 from __future__ import annotations
 
+import contextlib
 import json
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -23,11 +25,12 @@ import zenoh
 
 from gridswarm import messages, sched
 from gridswarm.config.scenario import Scenario
+from gridswarm.coordinator.disk import DiskError
 from gridswarm.coordinator.utility.intake import Intake
 from gridswarm.coordinator.utility.losses import Losses
 from gridswarm.coordinator.utility.outbox import Outbox
 from gridswarm.coordinator.utility.restarts import Restarts, ResumeOrder
-from gridswarm.coordinator.utility.summary import run_summary
+from gridswarm.coordinator.utility.summary import run_summary, save_summary
 from gridswarm.coordinator.utility.wakeup import Wakeup
 from gridswarm.errors import MissingAgentsError, StepTimeoutError
 from gridswarm.family import family
@@ -271,6 +274,15 @@ class Coordinator:
         )
 
 
+def keep_summary(out: Path, summary: dict[str, Any]) -> None:
+    """`save_summary`; when no disk takes it, it goes to stderr — the run's end is not lost to a traceback."""
+    try:
+        save_summary(out, summary)
+    except DiskError as exc:
+        with contextlib.suppress(OSError):
+            print(f"coordinator: {exc}; the summary:\n{json.dumps(summary, indent=2)}", file=sys.stderr, flush=True)
+
+
 def run_coordinator(scenario: Scenario, out: Path | None) -> dict[str, Any]:
     """Program of the coordinator process; writes ``out/summary.json`` however the run ends."""
     from gridswarm.bus import open_session
@@ -300,7 +312,6 @@ def run_coordinator(scenario: Scenario, out: Path | None) -> dict[str, Any]:
         finally:
             summary = coord.summary(state, reason)
             if out is not None:
-                out.mkdir(parents=True, exist_ok=True)
-                (out / "summary.json").write_text(json.dumps(summary, indent=2))
+                keep_summary(out, summary)
         coord.finish("end")
         return summary

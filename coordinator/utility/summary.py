@@ -4,10 +4,23 @@ coordinator's parts hold at the end."""
 
 from __future__ import annotations
 
+import contextlib
+import json
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 from gridswarm.config.scenario import Scenario
+from gridswarm.coordinator.disk import write_or_fallback
+
+
+def save_summary(out: Path, summary: Mapping[str, Any]) -> Path:
+    """``out/summary.json``, whole or not at all, elsewhere if its disk is full (said on stderr; whoever reads
+    it looks there too, `gridswarm.coordinator.disk.find`); returns where it is. Raises `DiskError` when no disk
+    takes it."""
+    with contextlib.suppress(OSError):
+        out.mkdir(parents=True, exist_ok=True)
+    return write_or_fallback(out / "summary.json", json.dumps(summary, indent=2), summary["run_id"])
 
 
 def run_summary(scenario: Scenario, exchange: str, state: str, reason: str, *, agents: Sequence[str],

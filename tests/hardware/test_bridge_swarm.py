@@ -65,7 +65,7 @@ def run_with_bridge(scenario: Scenario, out: Path, *board: str, timeout_s: float
         swarm.supervise(timeout_s)
     finally:
         swarm.stop()
-    summary = merge_recorder_report(out)
+    summary = merge_recorder_report(out, scenario.run.name)
     summary["bridge"] = json.loads((out / "logs" / "bridge.log").read_text().strip().splitlines()[-1])
     return summary
 
