@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 import sys
 from pathlib import Path
@@ -53,13 +52,12 @@ def run(
 ) -> None:
     """Run a scenario: every agent as its own OS process (or in-process with --mode engine)."""
     from gridswarm.config.environ import out_dir, scenario_args
-    from gridswarm.coordinator.launch.launcher import launch, merge_recorder_report, resolve
+    from gridswarm.coordinator.launch.launcher import launch, resolve
     from gridswarm.coordinator.report.summary_table import print_summary
     from gridswarm.lifeline import stopped_by
 
     if net is not None:
         set_ = [*(set_ or []), f"net.mode={net}"]
-    resolved = None
     try:
         with stopped_by() as signals:  # SIGTERM and SIGHUP stop the swarm as Ctrl-C does
             out = out_dir(out, Path("gridswarm-run"))
@@ -68,9 +66,6 @@ def run(
             sinks = (["--spawn"] if view else []) + (["--save", str(out / "run.rrd")] if save_rrd else [])
             summary = launch(resolved, out, timeout, view=sinks or None)
     except KeyboardInterrupt:
-        if resolved is not None:
-            with contextlib.suppress(GridswarmError):
-                merge_recorder_report(out or Path("gridswarm-run"), resolved.run.name)
         typer.echo(f"interrupted by {signals[0] if signals else 'SIGINT'}; every process stopped", err=True)
         raise typer.Exit(130) from None
     except GridswarmError as exc:

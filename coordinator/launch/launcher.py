@@ -43,6 +43,7 @@ if TYPE_CHECKING:
     from gridswarm.coordinator.net.plan import RealNetwork
 
 GRACE_S = 5.0
+COORDINATOR_END_S = 10.0  # at most this long for the coordinator to end a run by itself once a child failed
 FULL_DISK_BYTES = 64 * 1024  # less free than this on the run's disk, and a child's failure is put down to it
 
 
@@ -88,6 +89,7 @@ class Swarm:
         self.view = view  # `gridswarm view` sink arguments (--spawn, --save FILE …); None: no live viewer
         self.children: list[Child] = []
         self.faults = Faults(self)  # respawns (on_agent_lost = "restart") and faults.schedule
+        self.failed: dict[str, int] = {}  # children that exited badly and were not respawned: their exit codes
         (out / "logs").mkdir(parents=True, exist_ok=True)
         self.scenario_file = out / "scenario.toml"
         self.scenario_file.write_text(scenario.text)
@@ -137,9 +139,11 @@ class Swarm:
                 self.spawn(process.name, "agent", "--scenario", scen, *ids)
 
     def supervise(self, timeout_s: float) -> None:
-        """Until the coordinator, the recorder and every agent exit 0; the first bad exit fails the run. With
-        ``faults.on_agent_lost = "continue"`` a failed agent is left behind, and once the coordinator and the
-        recorder are done, agents that do not exit (a frozen one) are stopped by `stop`."""
+        """Until the coordinator, the recorder and every agent exit 0; the first bad exit fails the run — once
+        the coordinator, which sees the loss too, has ended the run and written its summary. With
+        ``faults.on_agent_lost = "continue"`` a failed agent, or the recorder, is left behind (the coordinator
+        goes on without it), and once the coordinator and the recorder are done, agents that do not exit (a
+        frozen one) are stopped by `stop`."""
         deadline = time.monotonic() + timeout_s
         waited = [c for c in self.children if c.name not in ("router", "viewer")]  # a viewer never fails a run
         tolerate = self.scenario.faults.on_agent_lost == "continue"
@@ -153,10 +157,15 @@ class Swarm:
                     if child not in core and (again := self.faults.respawn(child, code)) is not None:
                         waited[waited.index(child)] = again  # on_agent_lost = "restart"
                         continue
-                    if tolerate and child not in core:
-                        print(f"{child.name} exited with code {code}; the run continues without it", file=sys.stderr)
+                    self.failed[child.name] = code
+                    if tolerate and child.name != "coordinator":
+                        without = "recording" if child.name == "recorder" else "it"
+                        print(f"{child.name} exited with code {code}; the run continues without {without}",
+                              file=sys.stderr)
                         waited.remove(child)
+                        core = [c for c in core if c is not child]
                         continue
+                    self._let_coordinator_end()
                     raise (failed_on_full_disk(child.name, code, self.out, self.scenario.run.name)
                            or ProcessFailedError(child.name, code, child.tail()))
             if all(c.proc.poll() == 0 for c in waited):
@@ -172,6 +181,14 @@ class Swarm:
             if time.monotonic() > deadline:
                 raise RunAborted(f"the run did not end within {timeout_s:g} s")
             time.sleep(0.05)
+
+    def _let_coordinator_end(self) -> None:
+        """A child failed: the coordinator sees its loss too, aborts, gathers the agents' last reports and writes
+        the summary with the real reason — given the time for it, before `stop` would interrupt it."""
+        for c in self.children:
+            if c.name == "coordinator":
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    c.proc.wait(timeout=min(COORDINATOR_END_S, self.scenario.timing.end_timeout_s))
 
     def finish_viewer(self) -> None:
         """A viewer ends by itself once it has seen the run's end; it gets the end timeout to do so."""
@@ -218,17 +235,37 @@ def with_new_credentials(scenario: Scenario, path: Path) -> Scenario:
     return scenario_from_dict(data, source=scenario.source, text=tomli_w.dumps(_without_none(data)))
 
 
-def merge_recorder_report(out: Path, run_id: str) -> dict[str, Any]:
+def merge_recorder_report(out: Path, run_id: str, swarm: Swarm | None = None) -> dict[str, Any]:
     """The coordinator's summary with the recorder's report in it, wherever each was written (a full disk sends
-    them elsewhere, `gridswarm.coordinator.disk`); saved back whole."""
+    them elsewhere, `gridswarm.coordinator.disk`), and with what only the launcher knows (``swarm``): its
+    processes, faults, a recorder it lost, and a lost agent's pid and states on record; saved back whole."""
     summary_path = find(out / "summary.json", run_id)
     if summary_path is None:
         raise GridswarmError(f"the coordinator wrote no {out / 'summary.json'}")
     summary = json.loads(summary_path.read_text())
     if (rec_path := find(out / "recorder.json", run_id)) is not None:
         summary["recorder"] = json.loads(rec_path.read_text())
+    if swarm is not None:
+        summary["processes"] = {c.name: c.proc.pid for c in swarm.children}
+        summary["faults"] = swarm.faults.report()  # respawned processes, scheduled faults as they fired
+        if "recorder" in swarm.failed:  # killed: it wrote no report, and the recording stops where it died
+            summary["recorder"] = {**summary.get("recorder", {}), "state": "lost",
+                                   "exit_code": swarm.failed["recorder"]}
+        _without_reports(summary, swarm)
     save_summary(out, summary)
     return summary
+
+
+def _without_reports(summary: dict[str, Any], swarm: Swarm) -> None:
+    """Agents that sent no closing report (lost, missing): their process's pid, and the states the recording
+    holds from them (``published_from``: "recording") in place of the report's counts."""
+    heard = summary.get("recorder", {}).get("by_source", {})
+    pids = {c.args[i + 1]: c.proc.pid for c in swarm.children for i, arg in enumerate(c.args[:-1]) if arg == "--id"}
+    for row in summary["agents"]:
+        if row["state"] in ("lost", "missing"):
+            row["pid"] = row["pid"] or pids.get(row["id"])
+            if row["id"] in heard:
+                row["published"], row["published_from"] = heard[row["id"]], "recording"
 
 
 def failed_on_full_disk(name: str, code: int | None, out: Path, run_id: str) -> RunAborted | None:
@@ -279,15 +316,17 @@ def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0, view: list[s
             swarm.start()
             swarm.supervise(timeout_s)
             swarm.finish_viewer()
-        finally:
+        except BaseException:
             swarm.stop()
-    summary = merge_recorder_report(out, scenario.run.name)
+            with contextlib.suppress(GridswarmError, OSError, ValueError):  # a failed run's summary, completed
+                merge_recorder_report(out, scenario.run.name, swarm)
+            raise
+        swarm.stop()
+    summary = merge_recorder_report(out, scenario.run.name, swarm)
     if scenario.attack:  # the attacker's counts, the receivers' detections, the recording's audit
         from gridswarm.coordinator.launch.attacks import merge_attacks
 
         summary = merge_attacks(out, summary)
-    summary["processes"] = {c.name: c.proc.pid for c in swarm.children}
-    summary["faults"] = swarm.faults.report()  # respawned processes, scheduled faults as they fired
     if network is not None:
         summary["net"] = network.report  # plan, IP drops and TCP retransmissions per namespace, relay holds
     save_summary(out, summary)

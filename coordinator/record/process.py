@@ -38,7 +38,7 @@ from gridswarm.coordinator.record.admission import Admission, kept
 from gridswarm.coordinator.record.mcap_writer import McapRecorder, RecorderWriteError
 from gridswarm.coordinator.record.metadata import run_metadata, scenario_attachment
 from gridswarm.messages import RECORDER_STATUS
-from gridswarm.names import COORDINATOR, RECORDER, key, run_keys
+from gridswarm.names import COORDINATOR, RECORDER, key, run_keys, split_key
 from gridswarm.participants import Membership, expected_participants
 from gridswarm.security.auth import mac_of, transport_login
 from gridswarm.wire import Drop, Rejected, encode
@@ -157,6 +157,14 @@ class RecorderNode:
                 return
             self.drain(0.05)  # the writer is closed: these are only read for the coordinator's status
 
+    def by_source(self) -> dict[str, int]:
+        """Messages admitted per sender: what a lost agent published, when no closing report says it."""
+        counts: Counter[str] = Counter()
+        for k, n in self.heard.items():
+            if (parts := split_key(k)) is not None:
+                counts[parts[1]] += n
+        return dict(sorted(counts.items()))
+
     def report(self) -> dict[str, Any]:
         """``recorded``: messages in the file (``accepted`` on their key's channel, the rest kept rejected);
         ``rejected``: by reason, kept or not."""
@@ -172,6 +180,7 @@ class RecorderNode:
             "rejected_kept": sum(stats["rejected"].values()),
             "rejected_kept_bytes": self.kept_bytes,
             "bytes": stats["bytes"],
+            "by_source": self.by_source(),
             **(self._failure() if self.rec.failure is not None else {}),
         }
 

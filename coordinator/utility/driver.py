@@ -43,6 +43,7 @@ from gridswarm.state_board import exchange_of
 from gridswarm.timeline import refs_at, step_refs
 
 REALTIME_LEAD_S = 0.5  # the epoch is announced this far ahead so every agent starts on time
+ABORT_REPORTS_S = 2.0  # after an abort, this long at most for the agents' last ("failed") closing reports
 CHANNELS = ("run", "tick", "ref", "event", "status")  # the coordinator's own, and "resume" with restarts
 
 
@@ -211,6 +212,7 @@ class Coordinator:
         run = self.scenario.run
         epoch_s = info["epoch_ns"] / 1e9
         self.losses.last_step_at(epoch_s + (run.steps - 1) * run.dt / run.speed)
+        self.losses.paced(epoch_s, run.speed / run.dt)
         if self.utility is not None:
             self._drive_utility_realtime(epoch_s)
             return
@@ -260,6 +262,16 @@ class Coordinator:
             self.wake.wait(mark, min(left, 0.5))
         self.losses.stop()
 
+    def last_reports(self, timeout_s: float) -> None:
+        """After an abort: the closing reports the agents still send ("failed", with their counts), for at most
+        ``timeout_s`` — a summary of an aborted run still says what every agent published."""
+        deadline = time.monotonic() + timeout_s
+        with contextlib.suppress(KeyboardInterrupt):  # a second Ctrl-C: the summary goes out with what it has
+            while self.losses.missing(self.agents) and (left := deadline - time.monotonic()) > 0:
+                mark = self.wake.mark()
+                if self.losses.missing(self.agents):
+                    self.wake.wait(mark, min(left, 0.1))
+
     def finish(self, state: str, reason: str = "") -> None:
         """Publish the end (or abort) of the run."""
         t_end = self.scenario.run.steps * self.scenario.run.dt
@@ -308,6 +320,7 @@ def run_coordinator(scenario: Scenario, out: Path | None) -> dict[str, Any]:
         except BaseException as exc:
             state, reason = ("interrupted", "SIGINT") if isinstance(exc, KeyboardInterrupt) else ("failed", str(exc))
             coord.finish("abort", reason)
+            coord.last_reports(ABORT_REPORTS_S)
             raise
         finally:
             summary = coord.summary(state, reason)

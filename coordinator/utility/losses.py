@@ -51,6 +51,7 @@ class Losses:
         self._running = False
         self._last_step_s = float("inf")  # wall time from which agents may end normally
         self._steps_done = 0
+        self._pace: tuple[float, float] | None = None  # real time: (epoch s, simulated s per wall s / dt)
 
     # -- callbacks --------------------------------------------------------------------------------------------
     def on_leave(self, who: str, detected_ns: int) -> None:
@@ -67,15 +68,16 @@ class Losses:
             return False  # before the run, after its last step or its closing report: leaving is normal
         if who == COORDINATOR:
             return False  # our own token seen gone: our link to the others is down (a router restart), not us
-        if self._restarts.take(who, detected_ns, self._steps_done):
+        step = self._step()
+        if self._restarts.take(who, detected_ns, step):
             return True  # on_agent_lost = "restart": the launcher respawns its process, which rejoins
         continuing = self.policy == "continue"
         if who not in self._agents and not continuing:  # the recorder: without it the run would lose data
-            self._abort = f"{who} lost at step {self._steps_done}"
+            self._abort = f"{who} lost at step {step}"
             return True
-        self._lost[who] = {"detected_ns": detected_ns, "step": self._steps_done}
+        self._lost[who] = {"detected_ns": detected_ns, "step": step}
         if continuing:
-            print(f"coordinator: {who} lost at step {self._steps_done}; continuing without it", flush=True)
+            print(f"coordinator: {who} lost at step {step}; continuing without it", flush=True)
         else:
             threading.Timer(self._grace_s, self._abort_unless_back, args=(who,)).start()
         return True
@@ -98,7 +100,7 @@ class Losses:
             back_ns = time.time_ns()
             self._outages.append({"id": who, "lost_ns": gone["detected_ns"], "back_ns": back_ns,
                                   "gap_s": round((back_ns - gone["detected_ns"]) / 1e9, 4)})
-            print(f"coordinator: {who} back at step {self._steps_done}", flush=True)
+            print(f"coordinator: {who} back at step {self._step()}", flush=True)
         self._notify()
 
     def reported(self, who: str, body: dict[str, Any]) -> None:
@@ -127,6 +129,11 @@ class Losses:
         """From ``wall_s`` on, an agent that leaves has ended normally."""
         with self._lock:
             self._last_step_s = wall_s
+
+    def paced(self, epoch_s: float, steps_per_s: float) -> None:
+        """Real time: step k is due at ``epoch_s + k / steps_per_s`` (what a loss is dated by)."""
+        with self._lock:
+            self._pace = (epoch_s, steps_per_s)
 
     def stepped(self, steps_done: int) -> None:
         """Lockstep: the barrier has passed ``steps_done`` steps (what a loss is dated by)."""
@@ -170,6 +177,13 @@ class Losses:
     def outages(self) -> list[dict[str, Any]]:
         with self._lock:
             return list(self._outages)
+
+    def _step(self) -> int:
+        """The step the run is at: the barrier's count in lockstep, the wall clock's in real time."""
+        if self._pace is None:
+            return self._steps_done
+        epoch_s, steps_per_s = self._pace
+        return max(0, int((time.time() - epoch_s) * steps_per_s))
 
     def _in_run(self) -> bool:
         return self._running and time.time() < self._last_step_s

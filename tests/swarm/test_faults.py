@@ -8,6 +8,7 @@ from pathlib import Path
 
 import psutil
 import pytest
+from mcap.reader import make_reader
 from support import processes_mentioning, summary
 from support import start_run as _run
 from support import wait_for_agents as _wait_for_agents
@@ -42,10 +43,17 @@ def test_sigkill_with_continue_finishes_without_the_lost_agent(
     assert lost["id"] == "kuramoto/3"
     latency_ms = (lost["detected_ns"] - killed_ns) / 1e6
     assert 0 <= latency_ms < 50, latency_ms  # a killed process's token is withdrawn at once
+    assert lost["step"] > 0  # dated by the step the run was at, in real time too
     states = {a["id"]: (a["state"], a["steps"]) for a in s["agents"]}
     assert states["kuramoto/3"] == ("lost", 0)
     steps = duration * 100
     assert all(states[a] == ("done", steps) for a in ("kuramoto/1", "kuramoto/2", "kuramoto/4"))
+    row = next(a for a in s["agents"] if a["id"] == "kuramoto/3")
+    with (out / "run.mcap").open("rb") as f:  # the official reader: what the recording holds from the victim
+        on_record = sum(1 for _, channel, _ in make_reader(f).iter_messages()
+                        if "/kuramoto/3/" in channel.topic and "#" not in channel.topic)
+    assert row["pid"] == victim.pid and row["published_from"] == "recording"
+    assert row["published"] == on_record > 0, (row, on_record)
     assert processes_mentioning(str(out)) == []
 
 

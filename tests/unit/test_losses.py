@@ -145,3 +145,12 @@ def test_restart_waits_for_the_process_instead() -> None:
     policy.last_step_at(time.time())
     policy.reported("kuramoto/3", failed)  # after the last step, a failure is its report
     assert policy.reports() == {"kuramoto/3": failed}
+
+
+def test_in_real_time_a_loss_is_dated_by_the_wall_clock() -> None:
+    """Real time has no barrier count: the step is the one due on the wall clock (not always 0)."""
+    policy = losses("continue")
+    policy.paced(time.time() - 1.25, steps_per_s=100.0)  # 1.25 s into a run of 100 steps per s
+    policy.on_leave("kuramoto/2", time.time_ns())
+    step = policy.lost()["kuramoto/2"]["step"]
+    assert 125 <= step < 135, step
