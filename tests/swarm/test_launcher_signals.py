@@ -14,6 +14,7 @@ import time
 import tomllib
 from pathlib import Path
 
+import psutil
 import pytest
 from support import processes_mentioning, start_run, wait_for_agents, wait_stepping
 
@@ -35,11 +36,20 @@ def _namespaces(word: str) -> list[str]:
     return [line.split()[0] for line in listed.splitlines() if word in line]
 
 
+def _described(p: psutil.Process) -> str | None:
+    """A process still there, by pid and command line; None if it ended (or became a zombie) meanwhile."""
+    try:
+        return None if p.status() == psutil.STATUS_ZOMBIE else f"pid {p.pid}: {' '.join(p.cmdline())[:120]}"
+    except psutil.Error:
+        return None
+
+
 def _left_after(out: Path, probe: object, timeout_s: float = LEAVE_S) -> list[str]:
     """What of the run is still there ``timeout_s`` after the signal (polled, so a quick exit ends it early)."""
     deadline = time.monotonic() + timeout_s
     while True:
-        left = [f"pid {p.pid}: {' '.join(p.cmdline())[:120]}" for p in processes_mentioning(str(out))]
+        left = [_described(p) for p in processes_mentioning(str(out))]
+        left = [p for p in left if p is not None]
         left += probe()  # type: ignore[operator]
         if not left or time.monotonic() > deadline:
             return left
