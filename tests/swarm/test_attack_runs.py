@@ -30,12 +30,15 @@ def test_every_kind_is_on_record_and_detected(tmp_path: Path) -> None:
     attacks, log = summary["attacks"], read_log(tmp_path)
     assert attacks["session"] == "open" and all(a["injected"] > 150 for a in attacks["attacks"]), attacks["attacks"]
     assert len(log) == sum(attacks["injected"].values())
-    assert attacks["recording"]["in_recording"] == len(log)  # every injected message travelled the bus
+    # every injected message travelled the bus and is on record — but those on a key outside the run's plan,
+    # which the recorder only counts (a receiver could use none of them)
+    own_key = sum(line["key"].endswith("/kuramoto/99/state") for line in log)
+    assert attacks["recording"]["in_recording"] == len(log) - own_key
+    assert summary["recorder"]["rejected"].get("unknown_key") == own_key, summary["recorder"]
     for line in log:
         if line["kind"] == "bias" and line["false"] < TWO_PI:
             assert line["false"] == line["genuine"] + 0.3 and line["seq"] == line["genuine_seq"] + 1
     # a receiver checks the key's source, then the bounds (decoding), then that src matches the key
-    own_key = sum(line["key"].endswith("/kuramoto/99/state") for line in log)
     heard = [line for line in log if not line["key"].endswith("/kuramoto/99/state")]
     out_of_range = sum(line["kind"] != "replay" and not 0 <= line["false"] <= TWO_PI for line in heard)
     spoofed = sum(line["kind"] == "spoof" and 0 <= line["false"] <= TWO_PI for line in heard)
