@@ -128,10 +128,11 @@ class Admission:
             raise Rejected(Drop.OVERSIZE, f"{len(payload)} bytes > {rule.max_bytes} on {key_expr}")
         return rule
 
-    def news(self, key_expr: str, env: Envelope) -> None:
-        """Rule 4, for an admitted envelope: raises `Rejected` for a seq a receiver would not take again."""
+    def news(self, key_expr: str, env: Envelope) -> Seq:
+        """Rule 4, for an admitted envelope: raises `Rejected` for a seq a receiver would not take again; returns
+        `Seq.RESTART` when the sender's stream moved — confirming the ``seq_jump`` held before it as genuine."""
         if not self._keys[key_expr].stateful:
-            return
+            return Seq.TAKE
         seq = env.seq
         recent = self._recent.setdefault(key_expr, {})
         if seq in recent:
@@ -144,6 +145,7 @@ class Admission:
         recent[seq] = None
         if len(recent) > RECENT_SEQS:
             del recent[next(iter(recent))]
+        return verdict
 
 
 def _capped(mt: MessageType, items: int) -> int:

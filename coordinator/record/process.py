@@ -41,7 +41,8 @@ from gridswarm.messages import RECORDER_STATUS
 from gridswarm.names import COORDINATOR, RECORDER, key, run_keys, split_key
 from gridswarm.participants import Membership, expected_participants
 from gridswarm.security.auth import mac_of, transport_login
-from gridswarm.wire import Drop, Rejected, encode
+from gridswarm.security.seqwindow import Seq
+from gridswarm.wire import Drop, Envelope, Rejected, encode
 
 FAIL_WAIT_S = 10.0  # at most this long for the coordinator to abort and leave once the recorder has failed
 
@@ -56,6 +57,9 @@ class RecorderNode:
         self.heard: Counter[str] = Counter()  # messages their key's participant sent, new or not
         self.rejected: Counter[str] = Counter()  # by reason, kept or only counted
         self.kept_bytes = 0  # of rejected payloads, on <key>#rejected
+        # per state key, a message whose seq jumped out of the window, until the next says whether its sender's
+        # stream moved (a restart: it goes on the key's channel) or not (a forgery: rejected)
+        self.held: dict[str, tuple[bytes, Envelope, int]] = {}
         self.promised: Counter[str] = Counter()
         self.reported: set[str] = set()
         self.end: dict[str, Any] | None = None
@@ -78,16 +82,30 @@ class RecorderNode:
         try:
             env = self.admission.admit(key, payload, mac)
             self.heard[key] += 1
-            self.admission.news(key, env)
+            verdict = self.admission.news(key, env)
         except Rejected as exc:
-            self._reject(key, payload, log_time_ns, exc.reason)
+            if exc.reason is Drop.SEQ_JUMP:  # a forgery, or a restarted sender's first message: the next one says
+                self.settle(key)
+                self.held[key] = (payload, env, log_time_ns)
+            else:
+                self._reject(key, payload, log_time_ns, exc.reason)
             return
+        if verdict is Seq.RESTART and key in self.held:  # it was the sender's: on its channel, in order
+            held, held_env, held_at = self.held.pop(key)
+            self.rec.add_envelope(key, held, held_env, held_at)
+        self.settle(key)
         self.rec.add_envelope(key, payload, env, log_time_ns)
         if env.type in (messages.AGENT_STATUS.name, messages.STATUS.name):
             self.promised.update({k: int(v) for k, v in env.body.get("published_by_key", {}).items()})
             self.reported.add(env.src)
             if env.type == messages.STATUS.name:
                 self.end = env.body
+
+    def settle(self, key: str | None = None) -> None:
+        """The ``seq_jump`` held on ``key`` (every key: None) that no second message confirmed: rejected."""
+        for k in [key] if key is not None else list(self.held):
+            if (held := self.held.pop(k, None)) is not None:
+                self._reject(k, held[0], held[2], Drop.SEQ_JUMP)
 
     def _reject(self, key: str, payload: bytes, log_time_ns: int, reason: Drop) -> None:
         self.rejected[reason.value] += 1
@@ -128,12 +146,14 @@ class RecorderNode:
                 break
         if self.end is None:
             self.drain(0.0)
+            self.settle()
             return
         expected = set(self.end.get("agents", []))
         deadline = time.monotonic() + self.scenario.timing.end_timeout_s
         while (self.missing() or not expected <= self.reported) and time.monotonic() < deadline:
             self.drain(0.05)
         self.drain(0.0)
+        self.settle()
 
     def _failure(self) -> dict[str, Any]:
         error = self.rec.failure
