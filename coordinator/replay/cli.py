@@ -15,10 +15,8 @@ from gridswarm.coordinator.view.cli import (
     SpawnOpt,
     WebOpt,
     WebPortOpt,
-    fail,
     rerun_target,
 )
-from gridswarm.errors import GridswarmError
 
 McapArg = Annotated[Path, typer.Argument(help="a recording (run.mcap)", exists=True, dir_okay=False)]
 KeysOpt = Annotated[str | None, typer.Option("--keys", help="only keys this Zenoh key expression includes")]
@@ -38,25 +36,36 @@ def replay(
     zenoh_connect: Annotated[str | None, typer.Option(help="--zenoh: connect here instead of listening")] = None,
     wait: Annotated[float, typer.Option(help="--zenoh: wait this long for subscribers, s")] = 5.0,
 ) -> None:
-    """Replay a recording into Rerun (batched, the live viewer's conversion) or back onto Zenoh in time."""
+    """Replay a recording into Rerun (batched, the live viewer's conversion) or back onto Zenoh in time.
+
+    \b
+    Example:
+      gridswarm replay runs/k1/run.mcap --save k1.rrd
+      gridswarm replay runs/k1/run.mcap --zenoh --rate 2 --start 10 --end 20
+    """
     from gridswarm.config.scenario import BusConfig
+    from gridswarm.coordinator.outputs import writable_file
+    from gridswarm.coordinator.progress import progress
+    from gridswarm.coordinator.record.bulk import summary
+    from gridswarm.coordinator.record.reader import checked_recording
     from gridswarm.coordinator.replay.play import describe, replay_to_rerun, replay_to_zenoh, window
 
-    try:
-        win = window(mcap, start, end, keys)
+    win = window(checked_recording(mcap), start, end, keys)
+    if save is not None:
+        writable_file(save, "--save")
+    whole = summary(mcap) if (start, end, keys) == (None, None, None) and not loop else None
+    total = whole.statistics.message_count if whole is not None and whole.statistics is not None else None
+    with progress("replay → Zenoh" if zenoh_ else "replay → Rerun", total) as bar:
         if zenoh_:
             bus = BusConfig(rendezvous=zenoh_connect or listen)
             run = describe(mcap)
             typer.echo(f"watch with: gridswarm view --run {run.run_id} --family {run.family} "
                        f"--endpoint {zenoh_connect or listen}", err=True)
-            out = replay_to_zenoh(mcap, bus, "member" if zenoh_connect else "rendezvous", win, rate, loop, wait)
+            out = replay_to_zenoh(mcap, bus, "member" if zenoh_connect else "rendezvous", win, rate, loop, wait,
+                                  on_messages=bar.update)
         else:
             out = replay_to_rerun(mcap, rerun_target(save, web, connect, spawn, grpc_port, web_port), win,
-                                  then=_serve_until_interrupted if web else None)
-    except GridswarmError as exc:
-        fail(exc)
-    except KeyboardInterrupt:
-        raise typer.Exit(130) from None
+                                  then=_serve_until_interrupted if web else None, on_messages=bar.update)
     typer.echo(json.dumps(out))
 
 

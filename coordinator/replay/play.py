@@ -28,11 +28,14 @@ from gridswarm.coordinator.record.bulk import (
 from gridswarm.coordinator.record.columns import state_columns
 from gridswarm.coordinator.record.reader import REJECTED_SUFFIX, iter_messages, metadata
 from gridswarm.coordinator.view.convert import Converter, agent_order, family_fields
-from gridswarm.errors import GridswarmError
+from gridswarm.errors import GridswarmError, UsageError
 from gridswarm.names import family_of, split_key
 
 if TYPE_CHECKING:
     from gridswarm.coordinator.view.rerun_sink import Target
+
+
+PROGRESS_EVERY = 500  # messages between progress reports of a Zenoh replay: a bar need not hear of each
 
 
 @dataclass(frozen=True)
@@ -59,20 +62,27 @@ def describe(path: str | Path) -> Described:
 
 def window(path: str | Path, start_s: float | None = None, end_s: float | None = None,
            keys: str | None = None) -> Window:
-    """Offsets (s from the first recorded message) → log-time bounds."""
+    """Offsets (s from the first recorded message) → log-time bounds; a window that holds nothing is refused."""
     if start_s is None and end_s is None:
         return Window(keys)
-    first, _ = time_bounds(path)
+    first, last = time_bounds(path)
+    span = (last - first) / 1e9
+    if start_s is not None and not 0 <= start_s < span:
+        raise UsageError(f"--start {start_s:g}: expected an offset in [0, {span:.3g}) s, the span of {path}")
+    if end_s is not None and end_s <= (start_s or 0.0):
+        raise UsageError(f"--end {end_s:g}: expected an offset after --start ({start_s or 0.0:g} s)")
     return Window(keys, None if start_s is None else first + round(start_s * 1e9),
                   None if end_s is None else first + round(end_s * 1e9))
 
 
 def replay_to_rerun(path: str | Path, target: Target, win: Window = EVERYTHING, group: int = 200_000,
                     recording_id: str | None = None,
-                    then: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+                    then: Callable[[dict[str, Any]], None] | None = None,
+                    on_messages: Callable[[int], None] | None = None) -> dict[str, Any]:
     """Convert and log the whole recording (or its window); returns counts and the wall time it took.
 
-    ``then`` runs with those counts while the sinks are still open (a web viewer serves until it returns).
+    ``then`` runs with those counts while the sinks are still open (a web viewer serves until it returns);
+    ``on_messages`` is told the messages converted so far after every batch (progress).
     """
     from gridswarm.coordinator.view.rerun_sink import Sink, ViewContext, blueprint
 
@@ -88,6 +98,8 @@ def replay_to_rerun(path: str | Path, target: Target, win: Window = EVERYTHING, 
             batch = conv.take()
             scalars += batch.n_scalars()
             sink.send(batch)
+            if on_messages is not None:
+                on_messages(conv.converted)
         batch = conv.take(final=True)
         scalars += batch.n_scalars()
         sink.send(batch)
@@ -112,8 +124,10 @@ def convert(conv: Converter, batch: TopicBatch) -> None:
 
 def replay_to_zenoh(path: str | Path, bus: BusConfig, role: str = "rendezvous", win: Window = EVERYTHING,
                     rate: float = 1.0, loop: bool = False, wait_s: float = 5.0,
-                    stop: Callable[[], bool] = lambda: False) -> dict[str, Any]:
-    """Publish the recording on its own keys at ``rate`` × recorded speed; returns counts and timing.
+                    stop: Callable[[], bool] = lambda: False,
+                    on_messages: Callable[[int], None] | None = None) -> dict[str, Any]:
+    """Publish the recording on its own keys at ``rate`` × recorded speed; returns counts and timing;
+    ``on_messages`` is told the messages sent so far, every ``PROGRESS_EVERY`` (progress).
 
     Waits up to ``wait_s`` for every key to have a subscriber before the first message (a Zenoh put reaches
     only subscribers already known, like a late rosbag2 subscriber).
@@ -152,6 +166,8 @@ def replay_to_zenoh(path: str | Path, bus: BusConfig, role: str = "rendezvous", 
                     t_last = time.monotonic()
                     t_first = t_first or t_last
                     sent += 1
+                    if on_messages is not None and sent % PROGRESS_EVERY == 0:
+                        on_messages(sent)
                 if t_first is not None and t_last is not None:
                     elapsed += t_last - t_first
                 if not loop or stop():
