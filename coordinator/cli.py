@@ -6,7 +6,6 @@ through `gridswarm.coordinator.progress`. Help is plain text (no markup), so ``[
 
 from __future__ import annotations
 
-import contextlib
 import json
 import sys
 from importlib.metadata import version
@@ -104,13 +103,14 @@ def _run(scenario: Path | None, mode: str | None, out: Path | None, default_out:
     from rich.console import Console
 
     from gridswarm.config.environ import out_dir, scenario_args
-    from gridswarm.coordinator.launch.launcher import launch, merge_recorder_report, resolve
+    from gridswarm.coordinator.launch.launcher import launch, resolve
     from gridswarm.coordinator.outputs import run_folder
     from gridswarm.coordinator.progress import progress
     from gridswarm.coordinator.report.outcome import phase_table, results
     from gridswarm.coordinator.report.summary_table import print_summary
+    from gridswarm.coordinator.utility.summary import save_summary
     from gridswarm.coordinator.view.display import require_display
-    from gridswarm.errors import GridswarmError
+    from gridswarm.lifeline import stopped_by
 
     if view:
         require_display()  # before anything starts: a headless machine gets one line and exit 2
@@ -132,15 +132,14 @@ def _run(scenario: Path | None, mode: str | None, out: Path | None, default_out:
         bar.update(min(round(t / dt), steps), detail=f"t = {min(t, end):.4g} s{when}")
 
     try:
-        with progress(f"{resolved.run.family} · {resolved.mode}", steps) as bar:
+        with stopped_by() as signals, progress(f"{resolved.run.family} · {resolved.mode}", steps) as bar:
+            # SIGTERM and SIGHUP stop the swarm as Ctrl-C does; the launcher completes the summary however it ends
             summary = launch(resolved, folder, timeout, view=sinks or None, on_time=advanced)
     except KeyboardInterrupt:
-        with contextlib.suppress(GridswarmError):  # interrupted before the coordinator wrote a summary
-            merge_recorder_report(folder)
-        typer.echo("interrupted; every process stopped", err=True)
+        typer.echo(f"interrupted by {signals[0] if signals else 'SIGINT'}; every process stopped", err=True)
         raise typer.Exit(130) from None
     summary |= results(resolved, folder)
-    (folder / "summary.json").write_text(json.dumps(summary, indent=2))
+    save_summary(folder, summary)
     console = Console()
     print_summary(summary, folder, console)
     if "metrics_error" in summary:
@@ -296,6 +295,9 @@ _register_commands()
 
 
 def main() -> None:
+    from gridswarm.lifeline import follow_launcher
+
+    follow_launcher()  # a child of `gridswarm run` leaves when the launcher dies
     sys.exit(cli_errors.run(app, lambda: _DEBUG["on"]))
 
 

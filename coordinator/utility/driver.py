@@ -14,7 +14,9 @@ and `gather` — holds no lock while it reads them: it takes a `Wakeup` mark, re
 
 from __future__ import annotations
 
+import contextlib
 import json
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -23,11 +25,12 @@ import zenoh
 
 from gridswarm import messages, sched
 from gridswarm.config.scenario import Scenario
+from gridswarm.coordinator.disk import DiskError
 from gridswarm.coordinator.utility.intake import Intake
 from gridswarm.coordinator.utility.losses import Losses
 from gridswarm.coordinator.utility.outbox import Outbox
 from gridswarm.coordinator.utility.restarts import Restarts, ResumeOrder
-from gridswarm.coordinator.utility.summary import run_summary
+from gridswarm.coordinator.utility.summary import run_summary, save_summary
 from gridswarm.coordinator.utility.wakeup import Wakeup
 from gridswarm.errors import MissingAgentsError, StepTimeoutError
 from gridswarm.family import family
@@ -40,6 +43,7 @@ from gridswarm.state_board import exchange_of
 from gridswarm.timeline import refs_at, step_refs
 
 REALTIME_LEAD_S = 0.5  # the epoch is announced this far ahead so every agent starts on time
+ABORT_REPORTS_S = 2.0  # after an abort, this long at most for the agents' last ("failed") closing reports
 CHANNELS = ("run", "tick", "ref", "event", "status")  # the coordinator's own, and "resume" with restarts
 
 
@@ -209,6 +213,7 @@ class Coordinator:
         run = self.scenario.run
         epoch_s = info["epoch_ns"] / 1e9
         self.losses.last_step_at(epoch_s + (run.steps - 1) * run.dt / run.speed)
+        self.losses.paced(epoch_s, run.speed / run.dt)
         if self.utility is not None:
             self._drive_utility_realtime(epoch_s)
             return
@@ -260,6 +265,16 @@ class Coordinator:
             self.wake.wait(mark, min(left, 0.5))
         self.losses.stop()
 
+    def last_reports(self, timeout_s: float) -> None:
+        """After an abort: the closing reports the agents still send ("failed", with their counts), for at most
+        ``timeout_s`` — a summary of an aborted run still says what every agent published."""
+        deadline = time.monotonic() + timeout_s
+        with contextlib.suppress(KeyboardInterrupt):  # a second Ctrl-C: the summary goes out with what it has
+            while self.losses.missing(self.agents) and (left := deadline - time.monotonic()) > 0:
+                mark = self.wake.mark()
+                if self.losses.missing(self.agents):
+                    self.wake.wait(mark, min(left, 0.1))
+
     def finish(self, state: str, reason: str = "") -> None:
         """Publish the end (or abort) of the run."""
         t_end = self.scenario.run.steps * self.scenario.run.dt
@@ -272,6 +287,15 @@ class Coordinator:
             restarts=self.restarts.summary(), ticks=self.ticks, published=sum(self.outbox.published.values()),
             dropped=self.intake.dropped(), wall_s=self.wall_s,
         )
+
+
+def keep_summary(out: Path, summary: dict[str, Any]) -> None:
+    """`save_summary`; when no disk takes it, it goes to stderr — the run's end is not lost to a traceback."""
+    try:
+        save_summary(out, summary)
+    except DiskError as exc:
+        with contextlib.suppress(OSError):
+            print(f"coordinator: {exc}; the summary:\n{json.dumps(summary, indent=2)}", file=sys.stderr, flush=True)
 
 
 def run_coordinator(scenario: Scenario, out: Path | None) -> dict[str, Any]:
@@ -299,11 +323,11 @@ def run_coordinator(scenario: Scenario, out: Path | None) -> dict[str, Any]:
         except BaseException as exc:
             state, reason = ("interrupted", "SIGINT") if isinstance(exc, KeyboardInterrupt) else ("failed", str(exc))
             coord.finish("abort", reason)
+            coord.last_reports(ABORT_REPORTS_S)
             raise
         finally:
             summary = coord.summary(state, reason)
             if out is not None:
-                out.mkdir(parents=True, exist_ok=True)
-                (out / "summary.json").write_text(json.dumps(summary, indent=2))
+                keep_summary(out, summary)
         coord.finish("end")
         return summary

@@ -78,7 +78,7 @@ def view(
             if sink.web_url:
                 typer.echo(f"web viewer: {sink.web_url}", err=True)
             out = run_viewer(bus, run_id, sink, until_end=not (web if stay is None else stay), duration_s=duration,
-                             flush_s=flush_s, ready_file=ready_file, wait_start_s=wait_start,
+                             flush_s=flush_s, ready_file=ready_file, scenario=sc, wait_start_s=wait_start,
                              recording=scenario.parent / "run.mcap" if scenario else None)
     except GridswarmError as exc:
         fail(exc)

@@ -69,6 +69,8 @@ class RecordConfig(Strict):
     encoding: Literal["msgpack", "json", "protobuf"] = Field(
         "msgpack", description="how run.mcap stores messages: msgpack as the bus carries them; json or protobuf "
         "(schemas generated per message type) for Foxglove, Rerun's MCAP loader and other MCAP tools")
+    rejected_bytes: int = Field(4 * 1024 * 1024, ge=0, description="bytes of rejected payloads kept verbatim on "
+                                "<key>#rejected (the evidence of an attack); beyond that they are only counted")
 
 
 class SecurityConfig(Strict):
