@@ -205,10 +205,17 @@ _register_commands()
 
 
 def main() -> None:
+    from gridswarm.extras import missing_extra
+
     try:
         app()
     except GridswarmError as exc:  # pragma: no cover - typer already routes most
         print(f"error: {exc}", file=sys.stderr)
+        sys.exit(1)
+    except ModuleNotFoundError as exc:  # an optional dependency: say which extra brings it, in one line
+        if (hint := missing_extra(exc)) is None:
+            raise
+        print(f"error: {hint}", file=sys.stderr)
         sys.exit(1)
 
 
