@@ -26,6 +26,7 @@ from gridswarm.config.scenario import BusConfig
 from gridswarm.errors import GridswarmError
 
 Role = Literal["rendezvous", "member", "router"]
+CLIENT_CONNECT_TIMEOUT_MS = 60_000  # how long a client keeps trying its router before `zenoh.open` fails
 
 
 class BusError(GridswarmError):
@@ -83,6 +84,9 @@ def zenoh_config(
     if mode != "router":
         # Members must keep retrying the rendezvous while it comes up.
         settings["connect/exit_on_failure"] = False
+    if mode == "client" and conf.get_json("connect/timeout_ms") == "null":
+        # A client tries its router once by default; under Docker Swarm the services start in no order.
+        settings["connect/timeout_ms"] = CLIENT_CONNECT_TIMEOUT_MS
     if login is not None:  # this session's transport identity
         settings["transport/auth/usrpwd"] = {"user": login[0], "password": login[1]}
     if guard is not None:  # the router: who may log in, and what each may do
