@@ -19,6 +19,8 @@ ConnectOpt = Annotated[str | None, typer.Option("--connect", help="a running vie
 SpawnOpt = Annotated[bool, typer.Option("--spawn", help="start the native viewer (the default if nothing else)")]
 GrpcPortOpt = Annotated[int, typer.Option(help="Rerun gRPC port (--web, --spawn)")]
 WebPortOpt = Annotated[int, typer.Option(help="HTTP port of the web viewer (--web)")]
+BindOpt = Annotated[str, typer.Option("--bind", help="address the gRPC server listens on (--web); 0.0.0.0 in a "
+                                                     "container, so a published port reaches it")]
 
 
 def fail(exc: BaseException) -> None:
@@ -26,10 +28,12 @@ def fail(exc: BaseException) -> None:
     raise typer.Exit(1)
 
 
-def rerun_target(save: Path | None, web: bool, connect: str | None, spawn: bool, grpc_port: int, web_port: int):
+def rerun_target(save: Path | None, web: bool, connect: str | None, spawn: bool, grpc_port: int, web_port: int,
+                 bind: str = "127.0.0.1"):
     from gridswarm.coordinator.view.rerun_sink import Target
 
-    return Target(save=save, web=web, connect=connect, spawn=spawn, grpc_port=grpc_port, web_port=web_port)
+    return Target(save=save, web=web, connect=connect, spawn=spawn, grpc_port=grpc_port, web_port=web_port,
+                  bind=bind)
 
 
 def view(
@@ -39,7 +43,7 @@ def view(
     family: Annotated[str | None, typer.Option(help="device family (default: the scenario's)")] = None,
     endpoint: Annotated[str | None, typer.Option(help="Zenoh endpoint to connect to (default: the rendezvous)")] = None,
     save: SaveOpt = None, web: WebOpt = False, connect: ConnectOpt = None, spawn: SpawnOpt = False,
-    grpc_port: GrpcPortOpt = 9876, web_port: WebPortOpt = 9090,
+    grpc_port: GrpcPortOpt = 9876, web_port: WebPortOpt = 9090, bind: BindOpt = "127.0.0.1",
     stay: Annotated[bool | None, typer.Option("--stay/--until-end", help="keep going after the run ends "
                                               "(default: stay with --web, end otherwise)")] = None,
     duration: Annotated[float | None, typer.Option(help="stop after this many wall seconds")] = None,
@@ -66,7 +70,7 @@ def view(
             bus = bus.model_copy(update={"rendezvous": endpoint, "connect": [endpoint]})
         ids = sorted(load_family(fam).population(sc).ids, key=agent_order) if sc else []
         bp = blueprint(ViewContext(fam, ids, family_fields(fam)))
-        with Sink(rerun_target(save, web, connect, spawn, grpc_port, web_port), run_id, bp) as sink:
+        with Sink(rerun_target(save, web, connect, spawn, grpc_port, web_port, bind), run_id, bp) as sink:
             if sink.web_url:
                 typer.echo(f"web viewer: {sink.web_url}", err=True)
             out = run_viewer(bus, run_id, sink, until_end=not (web if stay is None else stay), duration_s=duration,

@@ -50,6 +50,7 @@ class Target:
     spawn: bool = False
     grpc_port: int = 9876
     web_port: int = 9090
+    bind: str = "127.0.0.1"  # the gRPC server's address (--web); 0.0.0.0 to be reached from outside a container
 
 
 @dataclass(frozen=True)
@@ -76,7 +77,7 @@ class Sink:
         if target.save is not None:
             sinks.append(rr.FileSink(str(target.save)))
         if target.web:
-            sinks.append(rr.GrpcServerSink(bind_ip="127.0.0.1", port=target.grpc_port))
+            sinks.append(rr.GrpcServerSink(bind_ip=target.bind, port=target.grpc_port))
         if target.connect:
             sinks.append(rr.GrpcSink(target.connect))
         if target.spawn or not sinks:
