@@ -2,11 +2,12 @@
 
 The file holds what `gridswarm run` starts in client mode — a router, the coordinator, the recorder and one
 service per device family of the scenario, scaled to its number of agents — plus optional services behind
-profiles: the Rerun web viewer (``viewer``), the Arduino bridge (``arduino``) and a network-impairment sidecar
-(``netem``) that applies ``tc netem`` in the router's network namespace, so every message through the router
-is delayed or lost. Every replica of a family runs the same ``gridswarm agent --id <family>/auto`` and claims
-a distinct id from the coordinator (`gridswarm.claims`). Containers are configured only through ``GRIDSWARM_*``
-variables (`gridswarm.config.environ`); compose interpolates ``${VAR:-default}`` from the caller's environment.
+profiles: the Rerun web viewer (``viewer``) and the Arduino bridge (``arduino``). ``NETEM`` impairs the router's
+interface with ``tc netem``, so every message through the router is delayed or lost. Every replica of a family
+runs the same ``gridswarm agent --id <family>/auto`` and claims a distinct id from the coordinator
+(`gridswarm.claims`). Containers are configured only through ``GRIDSWARM_*`` variables
+(`gridswarm.config.environ`); compose interpolates ``${VAR:-default}`` from the caller's environment. With
+``--stack``, the same services as a Docker Swarm stack (`gridswarm.coordinator.compose.stack`).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import yaml
 
 from gridswarm import scenarios
 from gridswarm.config.scenario import Scenario, load_scenario
+from gridswarm.coordinator.compose.stack import stack_dict
 from gridswarm.errors import GridswarmError
 from gridswarm.family import family
 from gridswarm.names import family_of
@@ -30,10 +32,18 @@ SCENARIOS_IN_IMAGE = "/scenarios"  # where a scenario that is not shipped is mou
 WEB_PORT, GRPC_PORT = 9090, 9876  # Rerun's defaults: web viewer page, its gRPC data stream
 SERIAL = "/dev/ttyACM0"
 LEDS = 4  # agents on one Arduino board (hardware/)
-NETEM_DEFAULT = "delay 250ms loss 10%"
-OPTIONAL = ("viewer", "arduino", "netem")  # services behind a profile of the same name
-HEALTHCHECK = {"test": ["CMD", "gridswarm-healthcheck"], "interval": "5s", "timeout": "3s", "retries": 3,
-               "start_period": "20s", "start_interval": "500ms"}
+OPTIONAL = ("viewer", "arduino")  # services behind a profile of the same name
+# The router probes its own port, not its service name: swarm publishes a name in its DNS only once the task is
+# healthy. No start_interval (Engine 25+): the file runs on 20.10 and newer, so the interval is short throughout.
+# A generous timeout: the probe is a Python start, seconds on a loaded machine, and swarm kills an unhealthy task.
+HEALTHCHECK = {"test": ["CMD", "gridswarm-healthcheck", f"tcp/127.0.0.1:{ROUTER_PORT}"], "interval": "2s",
+               "timeout": "10s", "retries": 5, "start_period": "60s"}
+BASE_DEFAULT = "python:3.11-slim-bookworm"  # docker/Dockerfile's ARG BASE
+# Compose-level variables (read by `docker compose` itself): which images to build and run, on which base.
+IMAGE = "${GRIDSWARM_IMAGE:-gridswarm:latest}"
+VIEWER_IMAGE = "${GRIDSWARM_VIEWER_IMAGE:-gridswarm-viewer:latest}"
+BUILD_ARGS = {"BASE": f"${{GRIDSWARM_BASE:-{BASE_DEFAULT}}}"}
+VIEWER_HOST = "${GRIDSWARM_VIEWER_HOST:-127.0.0.1}"  # the host address the viewer's ports are published on
 
 
 class _Dumper(yaml.SafeDumper):
@@ -100,10 +110,15 @@ def _environment(scenario: Scenario, ref: str, sets: Iterable[str]) -> dict[str,
     }
 
 
-def _service(command: list[str], environment: dict[str, str], context: str, **extra: Any) -> dict[str, Any]:
+def _service(command: list[str], environment: dict[str, str], context: str, image: str = IMAGE,
+             build_args: dict[str, str] | None = None, builds: bool = False, **extra: Any) -> dict[str, Any]:
+    """One service. Only one service per image ``builds`` it: compose builds once per service, not per image,
+    so the others name the image and never pull it (there is no registry to pull it from)."""
+    made = ({"build": {"context": context, "dockerfile": "docker/Dockerfile",
+                       "args": {**BUILD_ARGS, **(build_args or {})}}} if builds else {"pull_policy": "never"})
     return {
-        "image": "gridswarm:latest",
-        "build": {"context": context, "dockerfile": "docker/Dockerfile"},
+        "image": image,
+        **made,
         "command": command,
         "environment": environment,
         "init": True,  # tini as PID 1 forwards the stop signal and reaps
@@ -128,46 +143,56 @@ def compose_dict(scenario: Scenario, path: Path, compose_dir: Path, context: str
         return _service(command, environment, context, volumes=volumes, **extra)
 
     services: dict[str, Any] = {
-        # The image's healthcheck probes GRIDSWARM_ROUTER: in the router, its own listening port. Stated here
-        # too, faster, because the others wait for it (depends_on: service_healthy).
+        # The others wait for it (depends_on: service_healthy); in the others the image's own healthcheck says
+        # whether the router is reachable from there. With NETEM set, the entrypoint impairs the router's
+        # interface — every message of the run passes the router — before the router starts: it needs root and
+        # NET_ADMIN, and drops both before it runs the router. An impairment that cannot be applied stops the
+        # router (exit 3), so the run never starts unimpaired: a sidecar behind a profile could not promise that
+        # (compose only warns when an optional dependency fails).
         "router": _service(["gridswarm", "router", "--listen", f"tcp/0.0.0.0:{ROUTER_PORT}"],
-                           {"GRIDSWARM_ROUTER": env["GRIDSWARM_ROUTER"]}, context, healthcheck=HEALTHCHECK),
-        # With --profile netem the run starts only once the impairment is in place.
-        "coordinator": member(["gridswarm", "coordinator"], out_env, volumes=[f"runs:{DATA}"],
-                              depends_on={**router_up, "netem": {"condition": "service_started", "required": False}}),
+                           {"NETEM": "${NETEM:-}", "NETEM_DEV": "eth0"}, context, builds=True,
+                           healthcheck=HEALTHCHECK, user="root", cap_add=["NET_ADMIN"]),
+        "coordinator": member(["gridswarm", "coordinator"], out_env, volumes=[f"runs:{DATA}"], depends_on=router_up),
         "recorder": member(["gridswarm", "record"], out_env, volumes=[f"runs:{DATA}"], depends_on=router_up),
     }
     for fam, n in counts.items():  # identical replicas: each claims its own id (gridswarm.claims)
         services[fam] = member(["gridswarm", "agent", "--id", f"{fam}/auto"], depends_on=after_coordinator,
                                deploy={"replicas": scaled.get(fam, n)})
-    # `gridswarm view` takes the run and family as options (it reads no GRIDSWARM_* variables).
+    # `gridswarm view` takes the run and family as options (it reads no GRIDSWARM_* variables). It serves on
+    # the container's interfaces (--bind 0.0.0.0): a published port reaches the container's address, never its
+    # loopback. The host publishes them on VIEWER_HOST only (its loopback unless told otherwise).
     view = ["gridswarm", "view", "--web", "--run", env["GRIDSWARM_RUN_ID"], "--family", scenario.run.family,
-            "--endpoint", env["GRIDSWARM_ROUTER"], "--web-port", str(WEB_PORT), "--grpc-port", str(GRPC_PORT)]
-    services["viewer"] = member(view, profiles=["viewer"], depends_on=router_up,
-                                ports=[f"{WEB_PORT}:{WEB_PORT}", f"{GRPC_PORT}:{GRPC_PORT}"])
+            "--endpoint", env["GRIDSWARM_ROUTER"], "--bind", "0.0.0.0", "--web-port", str(WEB_PORT),
+            "--grpc-port", str(GRPC_PORT)]
+    services["viewer"] = member(view, image=VIEWER_IMAGE, build_args={"EXTRAS": "view"}, builds=True,
+                                profiles=["viewer"],
+                                depends_on=router_up,
+                                ports=[f"{VIEWER_HOST}:{p}:{p}" for p in (WEB_PORT, GRPC_PORT)])
     # The board's four LEDs are four agents of the family (TCL scenarios): they claim their ids like replicas do.
     leds = [arg for _ in range(LEDS) for arg in ("--id", f"{scenario.run.family}/auto")]
     services["arduino"] = member(["gridswarm", "bridge", "arduino", "--port", SERIAL, *leds], profiles=["arduino"],
                                  devices=[f"{SERIAL}:{SERIAL}"], group_add=["dialout"], depends_on=after_coordinator)
-    # The sidecar shares the router's network namespace: netem on its eth0 delays every message the router sends.
-    services["netem"] = _service(["sleep", "infinity"], {"NETEM": f"${{NETEM:-{NETEM_DEFAULT}}}", "NETEM_DEV": "eth0"},
-                                 context, profiles=["netem"], network_mode="service:router", cap_add=["NET_ADMIN"],
-                                 user="root", depends_on=["router"])
     return {"name": "gridswarm", "services": services, "volumes": {"runs": {}}}
 
 
-def compose_text(scenario_path: Path, out: Path | None = None, context: str = ".") -> str:
-    """The compose file for a scenario file, as text (``out``: where it will be written, for relative paths)."""
+def compose_text(scenario_path: Path, out: Path | None = None, context: str = ".", stack: bool = False) -> str:
+    """The compose file for a scenario file, as text (``out``: where it will be written, for relative paths);
+    with ``stack``, the Docker Swarm stack file of the same services (`gridswarm.coordinator.compose.stack`)."""
     scenario = load_scenario(scenario_path)
     compose_dir = (out.parent if out is not None else Path.cwd()).resolve()
     shown = os.path.relpath(scenario_path.resolve(), compose_dir)
     model = compose_dict(scenario, scenario_path, compose_dir, context)
     scales = [v for v in (count_variable(f) for f in family_counts(scenario)) if v in str(model)]
+    file = out.name if out is not None else "FILE"
+    run = f"docker stack deploy -c {file} gridswarm" if stack else "docker compose up -d"
+    notes = "Docker Swarm mode" if stack else "profiles: viewer, arduino; NETEM='delay 50ms' impairs the router"
     header = [
-        f"# Generated by `gridswarm compose {shown}` — edit the scenario and regenerate, not this file.",
-        "# Run: docker compose up -d   (profiles: viewer, arduino, netem; see docs/docker.md)",
-        f"# Scale: {' '.join(f'{v}=N' for v in scales)} docker compose up -d" if scales
+        f"# Generated by `gridswarm compose {shown}{' --stack' if stack else ''}` — edit the scenario and "
+        "regenerate, not this file.",
+        f"# Run: {run}   ({notes}; see docs/docker.md)",
+        f"# Scale: {' '.join(f'{v}=N' for v in scales)} {run}" if scales
         else "# The number of agents is fixed by the scenario.",
     ]
-    body = yaml.dump(model, Dumper=_Dumper, sort_keys=False, width=120, allow_unicode=True)
+    body = yaml.dump(stack_dict(model) if stack else model, Dumper=_Dumper, sort_keys=False, width=120,
+                     allow_unicode=True)
     return "\n".join(header) + "\n" + body
