@@ -1,11 +1,11 @@
-"""docker-compose.yml, proven without a Docker engine: in sync with `gridswarm compose`, accepted by Docker
-Compose v2 itself (`docker compose config`, from the compose-go wheel) and refused when broken, and its services
-run as local processes — same commands, same environment, a loopback router — to a complete recording in which
-every scaled replica is a distinct agent, equal to the in-process engine."""
+"""docker-compose.yml and docker-stack.yml, checked without a Docker engine: in sync with `gridswarm compose`,
+accepted by Docker Compose v2 itself (`docker compose config`, from the compose-go wheel) and refused when broken,
+the stack holding what `docker stack deploy` reads, and the compose services run as local processes — same
+commands, same environment, a loopback router — to a complete recording in which every scaled replica is a
+distinct agent, equal to the in-process engine. test_engine_*.py run both files under a real engine."""
 
 from __future__ import annotations
 
-import importlib.metadata
 import json
 import os
 import signal
@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
+from docker_engine import clean_environ, compose_binary
 from support import ROOT, SCENARIOS, gridswarm
 
 from gridswarm.bus import free_tcp_endpoint
@@ -30,25 +31,18 @@ from gridswarm.family import family
 pytestmark = pytest.mark.timeout(150)  # a cap for a loaded machine; the run test takes ~6 s when quiet
 
 COMPOSE_FILE = ROOT / "docker-compose.yml"
+STACK_FILE = ROOT / "docker-stack.yml"
 # What docker/Dockerfile installs on the image's PATH, mapped onto this checkout.
 IMAGE_BIN = {"gridswarm-entrypoint": ROOT / "docker" / "entrypoint.sh",
              "gridswarm-healthcheck": ROOT / "docker" / "healthcheck.py"}
 
 
-def compose_binary() -> Path:
-    """The Docker Compose v2 binary inside the compose-go wheel. Its `docker-compose` console script wraps the
-    binary but drops the exit code (always 0), so tests call the binary itself."""
-    dist = importlib.metadata.distribution("compose-go")
-    found = next(f for f in dist.files or [] if f.name == "docker-compose" and f.parent.name == "compose")
-    return Path(dist.locate_file(found))
-
-
 def docker_compose(*args: str, file: Path = COMPOSE_FILE, env: dict[str, str] | None = None,
                    ) -> subprocess.CompletedProcess[str]:
     # Only the variables a test sets: interpolation must not pick up a developer's own GRIDSWARM_* exports.
-    base = {k: v for k, v in os.environ.items() if not k.startswith(("GRIDSWARM_", "NETEM", "COMPOSE_"))}
     return subprocess.run([str(compose_binary()), "-f", str(file), "--project-directory", str(ROOT), *args],
-                          capture_output=True, text=True, timeout=30, env={**base, **(env or {})}, check=False)
+                          capture_output=True, text=True, timeout=30, env={**clean_environ(), **(env or {})},
+                          check=False)
 
 
 def compose_model(env: dict[str, str] | None = None, *profiles: str) -> dict[str, Any]:
@@ -59,8 +53,26 @@ def compose_model(env: dict[str, str] | None = None, *profiles: str) -> dict[str
     return yaml.safe_load(proc.stdout)
 
 
-def test_the_checked_in_file_is_the_generators_output_for_the_default_scenario() -> None:
+def test_the_checked_in_files_are_the_generators_output_for_the_default_scenario() -> None:
     assert COMPOSE_FILE.read_text() == compose_text(SCENARIOS / "demo.toml", COMPOSE_FILE)
+    assert STACK_FILE.read_text() == compose_text(SCENARIOS / "demo.toml", STACK_FILE, stack=True)
+
+
+def test_the_stack_is_the_compose_run_in_the_format_docker_stack_deploy_reads() -> None:
+    compose, stack = (yaml.safe_load(f.read_text()) for f in (COMPOSE_FILE, STACK_FILE))
+    assert stack["version"] == "3.8"  # Engine 20.10's `docker stack deploy` refuses a file without it
+    run = {name: s for name, s in compose["services"].items() if "profiles" not in s}
+    assert set(stack["services"]) == set(run)
+    for name, service in stack["services"].items():
+        assert not {"build", "pull_policy", "depends_on", "profiles"} & set(service), name  # compose-only keys
+        for key in ("image", "command", "environment", "volumes"):
+            assert service.get(key) == run[name].get(key), (name, key)
+        assert service["deploy"]["restart_policy"] == {"condition": "none"}  # a run is a job: never rerun it
+        assert service["deploy"]["endpoint_mode"] == "dnsrr"  # no virtual IP (IPVS) between services
+        assert ("healthcheck" in run[name]) == ("disable" not in service["healthcheck"])
+    assert stack["services"]["kuramoto"]["deploy"]["replicas"] == "${GRIDSWARM_KURAMOTO_N:-6}"
+    for name in ("coordinator", "recorder"):  # they share the runs volume: one node
+        assert stack["services"][name]["deploy"]["placement"]["constraints"] == ["node.role == manager"]
 
 
 def test_docker_compose_v2_accepts_the_file_with_every_profile() -> None:
@@ -99,11 +111,16 @@ def test_default_services_are_the_launchers_processes_and_extras_sit_behind_prof
     assert model["services"]["kuramoto"]["command"] == ["gridswarm", "agent", "--id", "kuramoto/auto"]
     full = compose_model(None, *OPTIONAL)
     assert set(full["services"]) - set(model["services"]) == set(OPTIONAL)
-    assert full["services"]["viewer"]["ports"][0]["published"] == "9090"
+    ports = full["services"]["viewer"]["ports"]
+    assert [(p["host_ip"], p["published"], p["target"]) for p in ports] == [("127.0.0.1", "9090", 9090),
+                                                                            ("127.0.0.1", "9876", 9876)]
     assert full["services"]["arduino"]["devices"][0]["source"] == "/dev/ttyACM0"
-    netem = full["services"]["netem"]
-    assert netem["cap_add"] == ["NET_ADMIN"] and netem["network_mode"] == "service:router"
-    assert netem["environment"]["NETEM"] == "delay 250ms loss 10%"
+    router = model["services"]["router"]
+    assert router["cap_add"] == ["NET_ADMIN"] and router["user"] == "root"  # the entrypoint drops both
+    assert router["environment"]["NETEM"] == ""  # no impairment unless asked for
+    assert compose_model({"NETEM": "delay 9ms"})["services"]["router"]["environment"]["NETEM"] == "delay 9ms"
+    built = {name for name, s in full["services"].items() if "build" in s}
+    assert built == {"router", "viewer"}  # one build per image: compose builds per service
     scaled = compose_model({count_variable("kuramoto"): "40", "GRIDSWARM_SET": "run.mode=realtime"})
     agents = scaled["services"]["kuramoto"]
     assert agents["deploy"]["replicas"] == 40
@@ -189,7 +206,8 @@ class LocalSwarm:
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
 
     def _local(self, value: str, service: dict[str, Any]) -> str:
-        value = value.replace("tcp/router:7447", self.endpoint).replace("tcp/0.0.0.0:7447", self.endpoint)
+        for container_side in ("tcp/router:7447", "tcp/0.0.0.0:7447", "tcp/127.0.0.1:7447"):
+            value = value.replace(container_side, self.endpoint)
         for mount in service.get("volumes", []):
             if mount["type"] == "volume" and value.startswith(mount["target"]):
                 value = str(self.volumes / mount["source"]) + value[len(mount["target"]):]
@@ -216,7 +234,8 @@ class LocalSwarm:
         assert test[0] == "CMD"
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            if subprocess.run(test[1:], env=self.env(name), capture_output=True, check=False).returncode == 0:
+            probe = [self._local(a, self.services[name]) for a in test[1:]]
+            if subprocess.run(probe, env=self.env(name), capture_output=True, check=False).returncode == 0:
                 return
             time.sleep(0.2)
         raise AssertionError(f"{name} not healthy within {timeout_s} s")

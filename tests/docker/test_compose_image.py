@@ -1,7 +1,8 @@
 """The image, checked without building it: docker/Dockerfile read by Docker's own parser (the `dockerfile` wheel
-wraps buildkit's), its policy (slim base, non-root user, healthcheck), its build context against .dockerignore and
-the package layout, and the two scripts it installs — the entrypoint (netem, dropping root) and the
-healthcheck — run for real."""
+wraps buildkit's), its policy (a slim base by default, non-root user, healthcheck, nothing an Engine 20.10 builder
+without a registry cannot build), its build context against .dockerignore and the package layout, and the two
+scripts it installs — the entrypoint (netem, dropping root) and the healthcheck — run for real.
+test_engine_image.py builds it."""
 
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ from support import ROOT
 pytestmark = pytest.mark.timeout(60)
 
 DOCKERFILE = ROOT / "docker" / "Dockerfile"
+STAND_IN = ROOT / "docker" / "stand-in" / "Dockerfile"
 ENTRYPOINT = ROOT / "docker" / "entrypoint.sh"
 HEALTHCHECK = ROOT / "docker" / "healthcheck.py"
 as_root = pytest.mark.skipif(os.geteuid() != 0, reason="needs root (as in CI)")
@@ -47,7 +49,8 @@ def _ignored(path: str, patterns: list[str]) -> bool:
 
 def test_the_final_stage_is_slim_unprivileged_and_health_checked() -> None:
     stage = _final_stage()
-    assert "-slim" in stage[0].value[0]
+    base = next(c for c in dockerfile.parse_file(str(DOCKERFILE)) if c.cmd == "ARG" and c.value[0].startswith("BASE="))
+    assert stage[0].value[0] == "${BASE}" and "-slim" in base.value[0]  # the official slim image unless told
     by_cmd = {c.cmd: c for c in stage}
     user = by_cmd["USER"].value[0]
     assert user not in ("root", "0")
@@ -75,10 +78,21 @@ def test_the_build_context_holds_every_copied_path_and_every_package_folder() ->
     assert _ignored("tests/test_compose.py", patterns) and _ignored("gridswarm/__pycache__/x.pyc", patterns)
 
 
-def test_compose_checks_the_router_with_the_images_healthcheck() -> None:
+def test_compose_checks_the_router_with_the_images_healthcheck_on_its_own_port() -> None:
     model = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
     health = next(c for c in _final_stage() if c.cmd == "HEALTHCHECK")
-    assert model["services"]["router"]["healthcheck"]["test"] == ["CMD", *health.value[1:]]
+    assert model["services"]["router"]["healthcheck"]["test"] == ["CMD", *health.value[1:], "tcp/127.0.0.1:7447"]
+
+
+@pytest.mark.parametrize("path", [DOCKERFILE, STAND_IN], ids=["image", "stand-in"])
+def test_an_engine_20_10_builder_with_no_registry_builds_it(path: Path) -> None:
+    text = path.read_text()
+    assert not text.lstrip().startswith("# syntax="), "a frontend image pulled from a registry"
+    commands = dockerfile.parse_file(str(path))
+    flags = [f for c in commands for f in c.flags]
+    assert not [f for f in flags if f.startswith(("--start-interval", "--chmod", "--link", "--mount"))], flags
+    froms = [c.value[0] for c in commands if c.cmd == "FROM"]
+    assert all(f.startswith("${") for f in froms), froms  # every base is named by an ARG: none is pulled by force
 
 
 def _healthcheck(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
