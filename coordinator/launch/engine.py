@@ -57,8 +57,8 @@ def simulate(
     for k in range(1, steps + 1):
         refs = step_refs(scenario, k)
         if utility is not None:
-            board = {ch: {f: v.astype(float) for f, v in fields.items()} for ch, fields in published.items()}
-            refs = utility.refs(k, (k - 1) * dt, board, refs)
+            latest = {ch: {f: v.astype(float) for f, v in fields.items()} for ch, fields in published.items()}
+            refs = utility.refs(k, (k - 1) * dt, latest, refs)
         if exchanges:
             u, mask = {}, {}
             for ch, ex in exchanges.items():
@@ -66,7 +66,7 @@ def simulate(
                 u[ch], mask[ch] = ex.inputs(k)
         else:
             u, mask = neighbour_inputs(fam, published), pop.listens
-        x = fam.step(x, u, mask, refs, pop.params, (k - 1) * dt, dt)
+        x = fam.step(x, u, mask, refs, pop.params, pop.settings, (k - 1) * dt, dt)
         traj[k if keep else 1] = x
         published = fam.fields(x, pop.params)
         if on_step:
