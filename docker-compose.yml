@@ -83,7 +83,7 @@ services:
         BASE: ${GRIDSWARM_BASE:-python:3.11-slim-bookworm}
         EXTRAS: view
     command: [gridswarm, view, --web, --run, '${GRIDSWARM_RUN_ID:-demo}', --family, kuramoto, --endpoint, 'tcp/router:7447',
-      --bind, 0.0.0.0, --web-port, '9090', --grpc-port, '9876']
+      --bind, 0.0.0.0, --web-port, '${GRIDSWARM_WEB_PORT:-9090}', --grpc-port, '${GRIDSWARM_GRPC_PORT:-9876}']
     environment:
       GRIDSWARM_SCENARIO: demo
       GRIDSWARM_RUN_ID: ${GRIDSWARM_RUN_ID:-demo}
@@ -95,7 +95,7 @@ services:
     depends_on:
       router:
         condition: service_healthy
-    ports: ['${GRIDSWARM_VIEWER_HOST:-127.0.0.1}:9090:9090', '${GRIDSWARM_VIEWER_HOST:-127.0.0.1}:9876:9876']
+    ports: ['${GRIDSWARM_VIEWER_HOST:-127.0.0.1}:${GRIDSWARM_WEB_PORT:-9090}:${GRIDSWARM_WEB_PORT:-9090}', '${GRIDSWARM_VIEWER_HOST:-127.0.0.1}:${GRIDSWARM_GRPC_PORT:-9876}:${GRIDSWARM_GRPC_PORT:-9876}']
   arduino:
     image: ${GRIDSWARM_IMAGE:-gridswarm:latest}
     pull_policy: never

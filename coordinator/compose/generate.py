@@ -29,7 +29,9 @@ from gridswarm.names import family_of
 ROUTER_PORT = 7447
 DATA = "/data"  # the runs volume inside the containers
 SCENARIOS_IN_IMAGE = "/scenarios"  # where a scenario that is not shipped is mounted
-WEB_PORT, GRPC_PORT = 9090, 9876  # Rerun's defaults: web viewer page, its gRPC data stream
+# Rerun's defaults: the web viewer page, its gRPC data stream. The same number inside and outside the
+# container, because the page tells the browser where the stream is.
+WEB_PORT, GRPC_PORT = "${GRIDSWARM_WEB_PORT:-9090}", "${GRIDSWARM_GRPC_PORT:-9876}"
 SERIAL = "/dev/ttyACM0"
 LEDS = 4  # agents on one Arduino board (hardware/)
 OPTIONAL = ("viewer", "arduino")  # services behind a profile of the same name
@@ -162,8 +164,8 @@ def compose_dict(scenario: Scenario, path: Path, compose_dir: Path, context: str
     # the container's interfaces (--bind 0.0.0.0): a published port reaches the container's address, never its
     # loopback. The host publishes them on VIEWER_HOST only (its loopback unless told otherwise).
     view = ["gridswarm", "view", "--web", "--run", env["GRIDSWARM_RUN_ID"], "--family", scenario.run.family,
-            "--endpoint", env["GRIDSWARM_ROUTER"], "--bind", "0.0.0.0", "--web-port", str(WEB_PORT),
-            "--grpc-port", str(GRPC_PORT)]
+            "--endpoint", env["GRIDSWARM_ROUTER"], "--bind", "0.0.0.0", "--web-port", WEB_PORT,
+            "--grpc-port", GRPC_PORT]
     services["viewer"] = member(view, image=VIEWER_IMAGE, build_args={"EXTRAS": "view"}, builds=True,
                                 profiles=["viewer"],
                                 depends_on=router_up,

@@ -17,8 +17,8 @@ _SEEN: dict[str, str] = {}  # what the report's summary shows: engine version, i
 def engine() -> str:
     try:
         version = engine_version()
-    except AssertionError as exc:
-        pytest.fail(str(exc))
+    except AssertionError as exc:  # fails, never skips: CI always has an engine
+        raise pytest.fail.Exception(str(exc), pytrace=False) from None
     client = docker("version", "--format", "{{.Client.Version}}", check=False).stdout.strip()
     _SEEN["engine"] = f"Docker Engine {version} (client {client})"
     return version

@@ -114,6 +114,13 @@ def test_default_services_are_the_launchers_processes_and_extras_sit_behind_prof
     ports = full["services"]["viewer"]["ports"]
     assert [(p["host_ip"], p["published"], p["target"]) for p in ports] == [("127.0.0.1", "9090", 9090),
                                                                             ("127.0.0.1", "9876", 9876)]
+    moved = compose_model({"GRIDSWARM_VIEWER_HOST": "0.0.0.0", "GRIDSWARM_WEB_PORT": "8080",
+                           "GRIDSWARM_GRPC_PORT": "8081"}, "viewer")["services"]["viewer"]
+    assert [(p["host_ip"], p["published"], p["target"]) for p in moved["ports"]] == [("0.0.0.0", "8080", 8080),
+                                                                                     ("0.0.0.0", "8081", 8081)]
+    served = moved["command"]  # the viewer serves where the ports are published, on the container's interfaces
+    assert [served[served.index(flag) + 1] for flag in ("--bind", "--web-port", "--grpc-port")] == [
+        "0.0.0.0", "8080", "8081"]
     assert full["services"]["arduino"]["devices"][0]["source"] == "/dev/ttyACM0"
     router = model["services"]["router"]
     assert router["cap_add"] == ["NET_ADMIN"] and router["user"] == "root"  # the entrypoint drops both
