@@ -2,7 +2,8 @@
 accepted by Docker Compose v2 itself (`docker compose config`, from the compose-go wheel) and refused when broken,
 the stack holding what `docker stack deploy` reads, and the compose services run as local processes — same
 commands, same environment, a loopback router — to a complete recording in which every scaled replica is a
-distinct agent, equal to the in-process engine. test_engine_*.py run both files under a real engine."""
+distinct agent, equal to the in-process engine — and the stack's in any order, the router last. test_engine_*.py
+run both files under a real engine."""
 
 from __future__ import annotations
 
@@ -45,10 +46,10 @@ def docker_compose(*args: str, file: Path = COMPOSE_FILE, env: dict[str, str] | 
                           check=False)
 
 
-def compose_model(env: dict[str, str] | None = None, *profiles: str) -> dict[str, Any]:
+def compose_model(env: dict[str, str] | None = None, *profiles: str, file: Path = COMPOSE_FILE) -> dict[str, Any]:
     """The file as Compose resolves it (interpolation, profiles, defaults), read back with PyYAML."""
     flags = [arg for p in profiles for arg in ("--profile", p)]
-    proc = docker_compose(*flags, "config", env=env)
+    proc = docker_compose(*flags, "config", file=file, env=env)
     assert proc.returncode == 0, proc.stderr
     return yaml.safe_load(proc.stdout)
 
@@ -311,3 +312,28 @@ def test_compose_services_run_as_processes_and_every_replica_is_a_distinct_agent
     assert set(ours) == set(ref) == expected
     for agent in expected:
         assert np.array_equal(ours[agent].value, ref[agent].value), agent
+
+
+def test_the_stacks_services_start_in_any_order_even_the_router_last(tmp_path: Path) -> None:
+    """Docker Swarm starts a stack's services in no order: the coordinator, the recorder and the agents, up before
+    the router, keep trying it (`gridswarm.bus`) and the run completes once it is there."""
+    n, run_id = 3, f"stack-{os.getpid()}"
+    model = compose_model({count_variable("kuramoto"): str(n), "GRIDSWARM_RUN_ID": run_id,
+                           "GRIDSWARM_SET": "run.duration=0.5"}, file=STACK_FILE)
+    swarm = LocalSwarm(model, tmp_path)
+    names = ["coordinator-1", "recorder-1", *(f"kuramoto-{r}" for r in range(1, n + 1))]
+    try:
+        swarm.start("coordinator")
+        swarm.start("recorder")
+        for replica in range(1, n + 1):
+            swarm.start("kuramoto", replica)
+        time.sleep(10)  # long enough to start and find no router, even on a loaded machine
+        gone = {k: swarm.log(k)[-1000:] for k in names if swarm.procs[k].poll() is not None}
+        assert not gone, gone  # none gave up on the router
+        swarm.start("router")
+        codes = swarm.wait(names, timeout_s=90)
+        assert codes == dict.fromkeys(names, 0), {k: swarm.log(k)[-2000:] for k, c in codes.items() if c}
+    finally:
+        swarm.stop()
+    summary = json.loads((tmp_path / "volumes" / "runs" / run_id / "summary.json").read_text())
+    assert summary["state"] == "done" and len(summary["agents"]) == n
