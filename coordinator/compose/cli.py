@@ -40,6 +40,8 @@ def register(app: typer.Typer) -> None:
         scenario: Annotated[Path, typer.Argument(help="scenario TOML file", exists=True, dir_okay=False)],
         out: Annotated[Path | None, typer.Option("--out", "-o", help="compose file to write (default: stdout)")] = None,
         context: Annotated[str, typer.Option(help="docker build context, relative to the compose file")] = ".",
+        stack: Annotated[bool, typer.Option("--stack", help="the Docker Swarm stack file of the same services "
+                                                            "(docker stack deploy -c FILE NAME)")] = False,
     ) -> None:
         """Write a docker-compose file for a scenario: router, coordinator, recorder, one service per family.
 
@@ -53,7 +55,7 @@ def register(app: typer.Typer) -> None:
         if out is not None:
             writable_file(out, "--out")
         context = build_context(out, context)
-        text = compose_text(scenario, out, context)
+        text = compose_text(scenario, out, context, stack)
         if out is None:
             typer.echo(text, nl=False)
         else:
