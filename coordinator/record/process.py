@@ -41,7 +41,7 @@ from gridswarm.coordinator.record.metadata import run_metadata, scenario_attachm
 from gridswarm.messages import RECORDER_STATUS
 from gridswarm.names import COORDINATOR, RECORDER, key, run_keys, split_key
 from gridswarm.participants import Membership, expected_participants
-from gridswarm.security.auth import mac_of, transport_login
+from gridswarm.security.auth import credentials_of, mac_of, transport_login
 from gridswarm.security.seqwindow import Seq
 from gridswarm.wire import Drop, Envelope, Rejected, encode
 
@@ -218,7 +218,8 @@ def run_recorder(scenario: Scenario, out: Path) -> dict[str, Any]:
             out / "run.mcap", chunk_bytes=rec_conf.chunk_bytes, flush_s=rec_conf.flush_s,
             metadata=run_metadata(scenario), attachments=[scenario_attachment(scenario)], encoding=rec_conf.encoding,
         ) as rec,
-        HistoryServer(session, scenario.run.name, rec),  # late viewers catch up here; declared before our token
+        # late viewers catch up here; declared before our token
+        HistoryServer(session, scenario.run.name, rec, credentials_of(scenario)),
         RecorderNode(session, scenario, rec) as node,
     ):
         def stop(signum: int, frame: object) -> None:

@@ -8,6 +8,9 @@ what comes; a participant that is there but does not answer raises `NoAnswer`.
 
 Live messages that arrived while the history was read are in both; `Overlap` recognises them by key and payload
 (a message's bytes are unique: they carry its source and sequence number) and lets only one copy through.
+
+When the run signs, a history reply counts only with the recorder's MAC and the references only with the
+coordinator's (the viewer admits them like live messages): anyone on the bus can answer a query.
 """
 
 from __future__ import annotations
@@ -19,7 +22,8 @@ import msgpack
 import zenoh
 
 from gridswarm.errors import GridswarmError
-from gridswarm.names import coord_key, history_key
+from gridswarm.names import RECORDER, coord_key, history_key
+from gridswarm.security.auth import Credentials, mac_of
 
 HISTORY_TIMEOUT_S = 30.0  # a long run's history takes a while to read and send
 REFS_TIMEOUT_S = 2.0
@@ -28,6 +32,7 @@ OVERLAP_MARGIN_NS = 2_000_000_000  # receive clocks of recorder and viewer diffe
 OVERLAP_KEEP_S = 10.0  # live messages older than the catch-up by more than this cannot be in its history
 
 Heard = tuple[str, int, bytes]  # key, receive time ns, payload
+Answer = tuple[bytes, bytes | None]  # a reply's payload and its MAC (attachment)
 
 
 class NoAnswer(GridswarmError):
@@ -36,7 +41,7 @@ class NoAnswer(GridswarmError):
         super().__init__(f"{who} is on the bus but did not answer {key}: {why}")
 
 
-def _answers(session: zenoh.Session, who: str, key: str, timeout_s: float) -> list[bytes]:
+def _answers(session: zenoh.Session, who: str, key: str, timeout_s: float) -> list[Answer]:
     """Replies of the queryable of ``who``, a participant whose token this session has seen. Both answerers reply
     at least once, so no reply means the queryable's declaration has not reached us yet: ask again."""
     deadline = time.monotonic() + ANSWER_WAIT_S
@@ -45,7 +50,7 @@ def _answers(session: zenoh.Session, who: str, key: str, timeout_s: float) -> li
         errors = [r.err.payload.to_string() for r in replies if r.err is not None]
         if errors:
             raise NoAnswer(who, key, "; ".join(errors))
-        got = [r.ok.payload.to_bytes() for r in replies if r.ok is not None]
+        got = [(r.ok.payload.to_bytes(), mac_of(r.ok)) for r in replies if r.ok is not None]
         if got:
             return got
         if time.monotonic() >= deadline:
@@ -53,19 +58,27 @@ def _answers(session: zenoh.Session, who: str, key: str, timeout_s: float) -> li
         time.sleep(0.1)
 
 
-def history(session: zenoh.Session, run: str) -> list[Heard]:
-    """Everything the run's recorder (on the bus) has written of ``run``, in recorded order."""
+def history(session: zenoh.Session, run: str, credentials: Credentials | None = None) -> list[Heard]:
+    """Everything the run's recorder (on the bus) has written of ``run``, in recorded order; with the run's
+    ``credentials``, only replies the recorder signed."""
+    answers = _answers(session, "the recorder", history_key(run), HISTORY_TIMEOUT_S)
+    if credentials is not None:
+        genuine = [(batch, mac) for batch, mac in answers if credentials.verify(RECORDER, batch, mac)]
+        if not genuine:
+            raise NoAnswer("the recorder", history_key(run), f"{len(answers)} replies, none with the recorder's MAC")
+        answers = genuine
     out: list[Heard] = []
-    for batch in _answers(session, "the recorder", history_key(run), HISTORY_TIMEOUT_S):
+    for batch, _mac in answers:
         out += [(topic, int(log_ns), bytes(payload)) for topic, log_ns, payload in msgpack.unpackb(batch)]
     return out
 
 
-def current_refs(session: zenoh.Session, run: str) -> list[Heard]:
-    """The references in force from the run's coordinator (on the bus), as one ``coord.ref`` message."""
+def current_refs(session: zenoh.Session, run: str) -> list[tuple[Heard, bytes | None]]:
+    """The references in force from the run's coordinator (on the bus), as ``coord.ref`` messages with their MACs
+    (for the viewer to admit like live ones)."""
     now = time.time_ns()
-    return [(coord_key(run, "ref"), now, payload)
-            for payload in _answers(session, "the coordinator", coord_key(run, "ref"), REFS_TIMEOUT_S)]
+    return [((coord_key(run, "ref"), now, payload), mac)
+            for payload, mac in _answers(session, "the coordinator", coord_key(run, "ref"), REFS_TIMEOUT_S)]
 
 
 @dataclass

@@ -107,6 +107,7 @@ class ViewerNode:
         self.sink = sink
         self.flush_s = flush_s
         self.admission = admission
+        self._credentials = admission.credentials if admission is not None else None  # signed catch-up replies
         self.inbox: queue.SimpleQueue[tuple[str, bytes, bytes | None, int]] = queue.SimpleQueue()
         self.conv = Converter()
         self.drops = DropCounter()
@@ -144,13 +145,14 @@ class ViewerNode:
         heard: list[Heard] = []
         if self.present:  # the recorder's token may still be on its way: its queryable is asked all the same
             try:
-                heard = history(self.session, self.run)
+                heard = history(self.session, self.run, self._credentials)
             except NoAnswer as exc:
                 self.no_history = str(exc) if RECORDER in self.present else "the run has no recorder on the bus"
         self.overlap.remember(heard)
         if COORDINATOR in self.present:
             with contextlib.suppress(NoAnswer):  # no references then: the panel fills at their next change
-                heard += current_refs(self.session, self.run)
+                heard += [item for item, mac in current_refs(self.session, self.run)
+                          if self._admitted(item[0], item[2], mac)]
         for key, log_ns, payload in heard:
             payloads, walls = self._raw[key]
             payloads.append(payload)

@@ -148,3 +148,70 @@ def test_a_viewer_on_an_ended_run_says_so_and_exits(late: dict[str, Any]) -> Non
     assert "no coordinator on the bus" in lines[0] and f"gridswarm replay {mcap}" in lines[0], lines
     assert lines[-1].startswith("error:") and "did not show up within 3 s" in lines[-1], lines
     assert time.monotonic() - t0 < 60
+
+
+FORGED_PHASE, FORGED_K = 99.0, 123.0  # impossible values: a phase is in [0, 2π), K is 0.5 then 4.0
+
+
+def _sniff(session: zenoh.Session, key: str) -> dict[str, Any]:
+    """One genuine message off the bus, decoded with msgpack alone — what an attacker on the bus starts from."""
+    got: list[bytes] = []
+    sub = session.declare_subscriber(key, lambda s: got.append(s.payload.to_bytes()))
+    deadline = time.monotonic() + 20
+    while not got and time.monotonic() < deadline:
+        time.sleep(0.05)
+    sub.undeclare()
+    assert got, f"nothing heard on {key}"
+    return msgpack.unpackb(got[0])
+
+
+def test_in_a_signed_run_a_late_viewer_takes_its_catch_up_only_from_the_run(tmp_path: Path) -> None:
+    """An outsider on the bus answers both catch-up queries (history and references) with forgeries built from
+    sniffed messages; the viewer of a signed run takes the recorder's and the coordinator's signed answers only."""
+    out = tmp_path / "run"
+    run = start_run(out, SCENARIOS / "kuramoto.toml", 'run.mode="realtime"', "run.duration=15", f"run.dt={DT}",
+                    "security.hmac=true")
+    viewer = None
+    try:
+        wait_stepping(out, 60)
+        scenario = out / "scenario.toml"
+        run_id = tomllib.loads(scenario.read_text())["run"]["name"]
+        with _open(scenario) as attacker:
+            state = _sniff(attacker, f"gs/{run_id}/kuramoto/1/state")
+            fake_state = msgpack.packb({**state, "body": {**state["body"], "phase": FORGED_PHASE}})
+            refs = _refs_in_force(attacker, run_id)
+            fake_refs = msgpack.packb({**refs, "body": {"refs": {**refs["body"]["refs"], "K": FORGED_K}}})
+
+            def history(query: zenoh.Query) -> None:
+                query.reply(query.key_expr, msgpack.packb([[f"gs/{run_id}/kuramoto/1/state", time.time_ns(),
+                                                           fake_state]]))
+                query.drop()
+
+            def references(query: zenoh.Query) -> None:
+                query.reply(query.key_expr, fake_refs)
+                query.drop()
+
+            answerers = [attacker.declare_queryable(f"gs/{run_id}/recorder/0/history", history),
+                         attacker.declare_queryable(f"gs/{run_id}/coord/ref", references)]
+            time.sleep(1.0)
+            viewer = subprocess.Popen(
+                [sys.executable, "-m", "gridswarm", "view", "-s", str(scenario), "--save", str(tmp_path / "v.rrd"),
+                 "--report", str(tmp_path / "viewer.json")],
+                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+            _, err = viewer.communicate(timeout=120)
+            for a in answerers:
+                a.undeclare()
+        run.communicate(timeout=60)
+    finally:
+        for proc in (viewer, run):
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+    assert run.returncode == 0 and viewer.returncode == 0, err
+    assert "caught up on" in err, err
+    series = _series(tmp_path / "v.rrd")
+    t, phase = series["/kuramoto/1/state/phase"]
+    assert t[0] == 0.0 and FORGED_PHASE not in phase  # the recorder's history, and only it
+    _, k = series["/coord/refs/K"]
+    assert FORGED_K not in k and set(k) <= {0.5, 4.0}
+    report = json.loads((tmp_path / "viewer.json").read_text())
+    assert report["dropped"].get("bad_mac", 0) >= 1, report  # the forged references, counted
