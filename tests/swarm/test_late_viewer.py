@@ -77,6 +77,19 @@ def _series(rrd: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     return out
 
 
+def _view(scenario: Path, rrd: Path, report: Path, *extra: str) -> subprocess.Popen[str]:
+    """`gridswarm view` of the run, saving what it shows to ``rrd``, as a user would start it."""
+    return subprocess.Popen([sys.executable, "-m", "gridswarm", "view", "-s", str(scenario), "--save", str(rrd),
+                             "--report", str(report), *extra],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def _kill_left(*procs: subprocess.Popen[str] | None) -> None:
+    for proc in procs:
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+
+
 @pytest.fixture(scope="module")
 def late(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     tmp = tmp_path_factory.mktemp("late")
@@ -93,16 +106,11 @@ def late(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
             time.sleep(max(0.0, t_ready + 1.5 - time.monotonic()))
             early_refs = _refs_in_force(session, run_id)  # ~1 s in: K as the scenario starts, never published
         time.sleep(max(0.0, t_ready + 0.5 + ATTACH_AFTER_S - time.monotonic()))
-        viewer = subprocess.Popen(
-            [sys.executable, "-m", "gridswarm", "view", "-s", str(scenario), "--save", str(tmp / "late.rrd"),
-             "--report", str(tmp / "viewer.json"), "--ready-file", str(tmp / "viewer.ready")],
-            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        viewer = _view(scenario, tmp / "late.rrd", tmp / "viewer.json", "--ready-file", str(tmp / "viewer.ready"))
         _, err = viewer.communicate(timeout=120)
         run.communicate(timeout=60)
     finally:
-        for proc in (viewer, run):
-            if proc is not None and proc.poll() is None:
-                proc.kill()
+        _kill_left(viewer, run)
     assert run.returncode == 0 and viewer.returncode == 0, err
     return {"out": out, "run": run_id, "tmp": tmp, "stderr": err, "early_refs": early_refs,
             "report": json.loads((tmp / "viewer.json").read_text()), "recorded": _recorded(out / "run.mcap")}
@@ -194,18 +202,13 @@ def test_in_a_signed_run_a_late_viewer_takes_its_catch_up_only_from_the_run(tmp_
             answerers = [attacker.declare_queryable(f"gs/{run_id}/recorder/0/history", history),
                          attacker.declare_queryable(f"gs/{run_id}/coord/ref", references)]
             time.sleep(1.0)
-            viewer = subprocess.Popen(
-                [sys.executable, "-m", "gridswarm", "view", "-s", str(scenario), "--save", str(tmp_path / "v.rrd"),
-                 "--report", str(tmp_path / "viewer.json")],
-                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+            viewer = _view(scenario, tmp_path / "v.rrd", tmp_path / "viewer.json")
             _, err = viewer.communicate(timeout=120)
             for a in answerers:
                 a.undeclare()
         run.communicate(timeout=60)
     finally:
-        for proc in (viewer, run):
-            if proc is not None and proc.poll() is None:
-                proc.kill()
+        _kill_left(viewer, run)
     assert run.returncode == 0 and viewer.returncode == 0, err
     assert "caught up on" in err, err
     series = _series(tmp_path / "v.rrd")
