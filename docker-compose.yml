@@ -32,7 +32,7 @@ services:
       GRIDSWARM_SCENARIO: demo
       GRIDSWARM_RUN_ID: ${GRIDSWARM_RUN_ID:-demo}
       GRIDSWARM_ROUTER: tcp/router:7447
-      GRIDSWARM_SET: kuramoto.n=${GRIDSWARM_KURAMOTO_N:-6};${GRIDSWARM_SET:-}
+      GRIDSWARM_SET: kuramoto.n=${GRIDSWARM_KURAMOTO_N:-6};bus.connect_timeout_s=60;${GRIDSWARM_SET:-}
       GRIDSWARM_OUT: /data/${GRIDSWARM_RUN_ID:-demo}
     init: true
     stop_signal: SIGINT
@@ -48,7 +48,7 @@ services:
       GRIDSWARM_SCENARIO: demo
       GRIDSWARM_RUN_ID: ${GRIDSWARM_RUN_ID:-demo}
       GRIDSWARM_ROUTER: tcp/router:7447
-      GRIDSWARM_SET: kuramoto.n=${GRIDSWARM_KURAMOTO_N:-6};${GRIDSWARM_SET:-}
+      GRIDSWARM_SET: kuramoto.n=${GRIDSWARM_KURAMOTO_N:-6};bus.connect_timeout_s=60;${GRIDSWARM_SET:-}
       GRIDSWARM_OUT: /data/${GRIDSWARM_RUN_ID:-demo}
     init: true
     stop_signal: SIGINT
@@ -64,7 +64,7 @@ services:
       GRIDSWARM_SCENARIO: demo
       GRIDSWARM_RUN_ID: ${GRIDSWARM_RUN_ID:-demo}
       GRIDSWARM_ROUTER: tcp/router:7447
-      GRIDSWARM_SET: kuramoto.n=${GRIDSWARM_KURAMOTO_N:-6};${GRIDSWARM_SET:-}
+      GRIDSWARM_SET: kuramoto.n=${GRIDSWARM_KURAMOTO_N:-6};bus.connect_timeout_s=60;${GRIDSWARM_SET:-}
     init: true
     stop_signal: SIGINT
     depends_on:
@@ -88,7 +88,7 @@ services:
       GRIDSWARM_SCENARIO: demo
       GRIDSWARM_RUN_ID: ${GRIDSWARM_RUN_ID:-demo}
       GRIDSWARM_ROUTER: tcp/router:7447
-      GRIDSWARM_SET: kuramoto.n=${GRIDSWARM_KURAMOTO_N:-6};${GRIDSWARM_SET:-}
+      GRIDSWARM_SET: kuramoto.n=${GRIDSWARM_KURAMOTO_N:-6};bus.connect_timeout_s=60;${GRIDSWARM_SET:-}
     init: true
     stop_signal: SIGINT
     profiles: [viewer]
@@ -105,7 +105,7 @@ services:
       GRIDSWARM_SCENARIO: demo
       GRIDSWARM_RUN_ID: ${GRIDSWARM_RUN_ID:-demo}
       GRIDSWARM_ROUTER: tcp/router:7447
-      GRIDSWARM_SET: kuramoto.n=${GRIDSWARM_KURAMOTO_N:-6};${GRIDSWARM_SET:-}
+      GRIDSWARM_SET: kuramoto.n=${GRIDSWARM_KURAMOTO_N:-6};bus.connect_timeout_s=60;${GRIDSWARM_SET:-}
     init: true
     stop_signal: SIGINT
     profiles: [arduino]

@@ -30,7 +30,7 @@ services:
       GRIDSWARM_SCENARIO: demo
       GRIDSWARM_RUN_ID: ${GRIDSWARM_RUN_ID:-demo}
       GRIDSWARM_ROUTER: tcp/router:7447
-      GRIDSWARM_SET: kuramoto.n=${GRIDSWARM_KURAMOTO_N:-6};${GRIDSWARM_SET:-}
+      GRIDSWARM_SET: kuramoto.n=${GRIDSWARM_KURAMOTO_N:-6};bus.connect_timeout_s=60;${GRIDSWARM_SET:-}
       GRIDSWARM_OUT: /data/${GRIDSWARM_RUN_ID:-demo}
     init: true
     stop_signal: SIGINT
@@ -50,7 +50,7 @@ services:
       GRIDSWARM_SCENARIO: demo
       GRIDSWARM_RUN_ID: ${GRIDSWARM_RUN_ID:-demo}
       GRIDSWARM_ROUTER: tcp/router:7447
-      GRIDSWARM_SET: kuramoto.n=${GRIDSWARM_KURAMOTO_N:-6};${GRIDSWARM_SET:-}
+      GRIDSWARM_SET: kuramoto.n=${GRIDSWARM_KURAMOTO_N:-6};bus.connect_timeout_s=60;${GRIDSWARM_SET:-}
       GRIDSWARM_OUT: /data/${GRIDSWARM_RUN_ID:-demo}
     init: true
     stop_signal: SIGINT
@@ -70,7 +70,7 @@ services:
       GRIDSWARM_SCENARIO: demo
       GRIDSWARM_RUN_ID: ${GRIDSWARM_RUN_ID:-demo}
       GRIDSWARM_ROUTER: tcp/router:7447
-      GRIDSWARM_SET: kuramoto.n=${GRIDSWARM_KURAMOTO_N:-6};${GRIDSWARM_SET:-}
+      GRIDSWARM_SET: kuramoto.n=${GRIDSWARM_KURAMOTO_N:-6};bus.connect_timeout_s=60;${GRIDSWARM_SET:-}
     init: true
     stop_signal: SIGINT
     deploy:

@@ -26,7 +26,6 @@ from gridswarm.config.scenario import BusConfig
 from gridswarm.errors import GridswarmError
 
 Role = Literal["rendezvous", "member", "router"]
-CLIENT_CONNECT_TIMEOUT_MS = 60_000  # how long a client keeps trying its router before `zenoh.open` fails
 
 
 class BusError(GridswarmError):
@@ -84,9 +83,10 @@ def zenoh_config(
     if mode != "router":
         # Members must keep retrying the rendezvous while it comes up.
         settings["connect/exit_on_failure"] = False
-    if mode == "client" and conf.get_json("connect/timeout_ms") == "null":
-        # A client tries its router once by default; under Docker Swarm the services start in no order.
-        settings["connect/timeout_ms"] = CLIENT_CONNECT_TIMEOUT_MS
+    if mode == "client" and bus.connect_timeout_s is not None and conf.get_json("connect/timeout_ms") == "null":
+        # A client tries its router once by default (so a refused login fails at once); under Docker Swarm the
+        # services start in no order and keep trying.
+        settings["connect/timeout_ms"] = round(bus.connect_timeout_s * 1000)
     if login is not None:  # this session's transport identity
         settings["transport/auth/usrpwd"] = {"user": login[0], "password": login[1]}
     if guard is not None:  # the router: who may log in, and what each may do

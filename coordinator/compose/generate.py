@@ -27,6 +27,7 @@ from gridswarm.family import family
 from gridswarm.names import family_of
 
 ROUTER_PORT = 7447
+ROUTER_WAIT_S = 60  # Docker Swarm starts services in no order: each keeps trying the router this long
 DATA = "/data"  # the runs volume inside the containers
 SCENARIOS_IN_IMAGE = "/scenarios"  # where a scenario that is not shipped is mounted
 # Rerun's defaults: the web viewer page, its gRPC data stream. The same number inside and outside the
@@ -134,7 +135,8 @@ def compose_dict(scenario: Scenario, path: Path, compose_dir: Path, context: str
     ref, mounts = _scenario_ref(path, compose_dir)
     counts = family_counts(scenario)
     scaled = {f: f"${{{count_variable(f)}:-{n}}}" for f, n in counts.items() if _scalable(path, scenario, f, n)}
-    env = _environment(scenario, ref, [f"{f}.n={v}" for f, v in scaled.items()])
+    env = _environment(scenario, ref, [f"{f}.n={v}" for f, v in scaled.items()]
+                       + [f"bus.connect_timeout_s={ROUTER_WAIT_S:g}"])
     out_env = {**env, "GRIDSWARM_OUT": f"{DATA}/${{GRIDSWARM_RUN_ID:-{scenario.run.name}}}"}
     router_up = {"router": {"condition": "service_healthy"}}
     after_coordinator = {**router_up, "coordinator": {"condition": "service_started"}}

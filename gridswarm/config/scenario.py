@@ -54,6 +54,8 @@ class BusConfig(Strict):
     multicast: bool = False
     lease_ms: int | None = Field(None, gt=0, description="Zenoh link lease: a frozen peer is declared gone after it")
     json5: str | None = Field(None, description="a Zenoh JSON5 config (file path or inline), applied first")
+    connect_timeout_s: float | None = Field(
+        None, gt=0, description="client mode: keep trying the router this long (default: once, failing at once)")
 
 
 class TimingConfig(Strict):

@@ -132,7 +132,7 @@ def test_default_services_are_the_launchers_processes_and_extras_sit_behind_prof
     scaled = compose_model({count_variable("kuramoto"): "40", "GRIDSWARM_SET": "run.mode=realtime"})
     agents = scaled["services"]["kuramoto"]
     assert agents["deploy"]["replicas"] == 40
-    assert agents["environment"]["GRIDSWARM_SET"] == "kuramoto.n=40;run.mode=realtime"
+    assert agents["environment"]["GRIDSWARM_SET"] == "kuramoto.n=40;bus.connect_timeout_s=60;run.mode=realtime"
 
 
 def test_the_generator_follows_any_scenario_file(tmp_path: Path) -> None:
