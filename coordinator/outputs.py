@@ -4,12 +4,14 @@ record`` refuses an existing bag."""
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
 from gridswarm.errors import UsageError
 
 RUN_FILES = ("run.mcap", "summary.json")  # what makes a folder a run's: the recording and its summary
+REFUSED = "refused"  # a summary's state when the launcher refused the run up front: no run is in its folder
 REPLACED = (*RUN_FILES, "recorder.json", "run.rrd", "attack.jsonl", "attack.json")  # a run's own files, by --force
 
 
@@ -48,13 +50,21 @@ def writable_file(path: Path, flag: str) -> Path:
     return path
 
 
+def _refused(file: Path) -> bool:
+    """A summary of a run the launcher refused (nothing ran: a new run may take the folder)."""
+    try:
+        return file.name == "summary.json" and json.loads(file.read_text()).get("state") == REFUSED
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
 def run_folder(path: Path, flag: str, force: bool) -> Path:
     """A folder for a new run: refused if it holds a run already, unless ``force`` (then that run's files go)."""
-    held = [name for name in RUN_FILES if (path / name).exists()] if path.is_dir() else []
+    held = [name for name in RUN_FILES if (path / name).exists() and not _refused(path / name)] if path.is_dir() else []
     if held and not force:
         raise OutputError(flag, path, f"already holds a run ({', '.join(held)}); name another folder, or pass "
                                       "--force to replace it")
     writable_dir(path, flag)
-    for name in REPLACED if held else ():
+    for name in REPLACED if held or (path / "summary.json").exists() else ():
         (path / name).unlink(missing_ok=True)
     return path

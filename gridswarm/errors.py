@@ -67,6 +67,18 @@ class StepTimeoutError(GridswarmError):
         super().__init__(f"step {step}: no input within {timeout_s:g} s from {shown}")
 
 
+class FellBehindError(GridswarmError):
+    """Real time: agents fell this far behind the wall clock; the machine cannot carry the swarm at this pace."""
+
+    def __init__(self, behind: Iterable[str], agents: int, step: int, lag_s: float) -> None:
+        self.behind = sorted(behind)
+        shown = ", ".join(self.behind[:6]) + (" …" if len(self.behind) > 6 else "")
+        super().__init__(f"real time fell behind: {len(self.behind)} of {agents} agents had not published step "
+                         f"{step} {lag_s:g} s after it was due ({shown}); this machine cannot carry the swarm "
+                         "at this pace — use shard hosts (launch.agents_per_process with launch.batch), fewer "
+                         "agents, a longer run.dt or a lower run.speed")
+
+
 class ProcessFailedError(GridswarmError):
     """A process of a launched run exited badly; carries the tail of its stderr."""
 
@@ -81,3 +93,13 @@ class ProcessFailedError(GridswarmError):
 class RunAborted(GridswarmError):
     def __init__(self, reason: str) -> None:
         super().__init__(f"run aborted: {reason}")
+
+
+class CoordinatorAborted(RunAborted):
+    """An agent stops because the coordinator aborted the run; the reason is the coordinator's (its summary).
+    Its own exit code tells the launcher to report that reason rather than blame the agent."""
+
+    exit_code = 3
+
+    def __init__(self) -> None:
+        super().__init__("the coordinator aborted the run")

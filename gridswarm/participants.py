@@ -19,6 +19,15 @@ from gridswarm.errors import MissingAgentsError
 from gridswarm.family import family
 from gridswarm.names import COORDINATOR, RECORDER, alive_key, alive_keys, ready_key, ready_keys, token_agent
 
+JOIN_MARGIN_S = 5.0  # every participant but the coordinator waits this much longer to join
+
+
+def join_timeout(scenario: Scenario, who: str) -> float:
+    """How long ``who`` waits for the others to join: the coordinator ``timing.join_timeout_s``, the others longer,
+    since its wait began before they started — so a join that fails ends with the coordinator's abort and its
+    summary naming who is missing, not with an agent or the recorder blamed for it."""
+    return scenario.timing.join_timeout_s + (0.0 if who == COORDINATOR else JOIN_MARGIN_S)
+
 
 def expected_participants(scenario: Scenario, with_recorder: bool | None = None) -> list[str]:
     """Every agent of the scenario, the coordinator, and the recorder when recording."""

@@ -26,6 +26,7 @@ from gridswarm.bus import free_tcp_endpoint
 from gridswarm.config.environ import EnvConfig, child_environ
 from gridswarm.config.scenario import BusConfig, Mode, Scenario, apply_override, load_scenario, scenario_to_dict
 from gridswarm.coordinator.disk import disk_of, find, free_bytes
+from gridswarm.coordinator.launch.capacity import check as check_capacity
 from gridswarm.coordinator.launch.children import (
     Child,
     gridswarm_command,
@@ -36,7 +37,7 @@ from gridswarm.coordinator.launch.children import (
 )
 from gridswarm.coordinator.launch.faults import Faults
 from gridswarm.coordinator.utility.summary import save_summary
-from gridswarm.errors import GridswarmError, ProcessFailedError, RunAborted
+from gridswarm.errors import CoordinatorAborted, GridswarmError, ProcessFailedError, RunAborted
 from gridswarm.lifeline import launched_environ
 from gridswarm.plan import ProcessPlan
 
@@ -174,7 +175,9 @@ class Swarm:
                         core = [c for c in core if c is not child]
                         continue
                     self._let_coordinator_end()
-                    raise (failed_on_full_disk(child.name, code, self.out, self.scenario.run.name)
+                    run_id = self.scenario.run.name
+                    raise (failed_on_full_disk(child.name, code, self.out, run_id)
+                           or coordinator_abort(child.name, code, self.out, run_id)
                            or ProcessFailedError(child.name, code, child.tail()))
             if all(c.proc.poll() == 0 for c in waited):
                 return
@@ -279,6 +282,18 @@ def _without_reports(summary: dict[str, Any], swarm: Swarm) -> None:
                 row["published"], row["published_from"] = heard[row["id"]], "recording"
 
 
+def coordinator_abort(name: str, code: int | None, out: Path, run_id: str) -> RunAborted | None:
+    """The coordinator aborted the run — it exited badly, or an agent stopped for its abort (`CoordinatorAborted`'s
+    exit code): the error is the coordinator's reason from its summary, one line — else None."""
+    if name != "coordinator" and code != CoordinatorAborted.exit_code:
+        return None
+    where = find(out / "summary.json", run_id)
+    with contextlib.suppress(OSError, ValueError):
+        if where is not None and (reason := json.loads(where.read_text()).get("reason")):
+            return RunAborted(f"{reason.removeprefix('run aborted: ')} (summary: {where})")
+    return None
+
+
 def failed_on_full_disk(name: str, code: int | None, out: Path, run_id: str) -> RunAborted | None:
     """A child that exits badly while the run's disk is full most likely died of it (a log line it could not
     write, a file): the error says so, and where the summary went — else None."""
@@ -318,6 +333,7 @@ def launch(scenario: Scenario, out: Path, timeout_s: float = 600.0, view: list[s
         if view is not None:
             subprocess.run(gridswarm_command("replay", str(out / "run.mcap"), *view), check=False)
         return summary
+    check_capacity(scenario, out)  # before any process starts: a swarm too large is refused, not left to fail
     net: contextlib.AbstractContextManager[RealNetwork | None] = contextlib.nullcontext()
     if scenario.net.mode == "real":
         from gridswarm.coordinator.net.plan import real_network

@@ -40,7 +40,7 @@ from gridswarm.coordinator.record.mcap_writer import McapRecorder, RecorderWrite
 from gridswarm.coordinator.record.metadata import run_metadata, scenario_attachment
 from gridswarm.messages import RECORDER_STATUS
 from gridswarm.names import COORDINATOR, RECORDER, key, run_keys, split_key
-from gridswarm.participants import Membership, expected_participants
+from gridswarm.participants import Membership, expected_participants, join_timeout
 from gridswarm.security.auth import credentials_of, mac_of, transport_login
 from gridswarm.security.seqwindow import Seq
 from gridswarm.wire import Drop, Envelope, Rejected, encode
@@ -132,7 +132,7 @@ class RecorderNode:
 
     def record(self) -> None:
         """Write until the run's end is acknowledged (or the end timeout passes)."""
-        self.membership.join(self.scenario.timing.join_timeout_s)
+        self.membership.join(join_timeout(self.scenario, RECORDER))
         gone_since: float | None = None  # the coordinator's token gone (a router restart hides it for seconds)
         while self.end is None and self.stop_signal is None:
             self.drain(0.2)

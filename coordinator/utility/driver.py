@@ -32,11 +32,11 @@ from gridswarm.coordinator.utility.outbox import Outbox
 from gridswarm.coordinator.utility.restarts import Restarts, ResumeOrder
 from gridswarm.coordinator.utility.summary import run_summary, save_summary
 from gridswarm.coordinator.utility.wakeup import Wakeup
-from gridswarm.errors import MissingAgentsError, StepTimeoutError
+from gridswarm.errors import FellBehindError, MissingAgentsError, StepTimeoutError
 from gridswarm.family import family
 from gridswarm.impair import impairment
 from gridswarm.names import COORDINATOR, RECORDER, family_keys, split_key
-from gridswarm.participants import Membership, Presence, expected_participants
+from gridswarm.participants import Membership, Presence, expected_participants, join_timeout
 from gridswarm.plan import ProcessPlan
 from gridswarm.security.auth import credentials_of, mac_of, transport_login
 from gridswarm.state_board import exchange_of
@@ -73,6 +73,7 @@ class Coordinator:
         self.ticks = 0
         self.wall_s = 0.0
         self._t_open = time.monotonic()
+        self._epoch_s: float | None = None  # real time: the announced epoch, from which the lag is watched
 
     def __enter__(self) -> Coordinator:
         s, run = self.session, self.run
@@ -114,7 +115,7 @@ class Coordinator:
     def start(self) -> dict[str, Any]:
         """Handshake, then announce the run; returns the announcement."""
         timing = self.scenario.timing
-        self.membership.join(timing.join_timeout_s)
+        self.membership.join(join_timeout(self.scenario, COORDINATOR))
         self.ready.wait_all(timing.join_timeout_s, "coordinator waiting for ready participants")
         run = self.scenario.run
         lead = REALTIME_LEAD_S if self.scenario.mode == "realtime" else 0.0
@@ -214,6 +215,7 @@ class Coordinator:
         epoch_s = info["epoch_ns"] / 1e9
         self.losses.last_step_at(epoch_s + (run.steps - 1) * run.dt / run.speed)
         self.losses.paced(epoch_s, run.speed / run.dt)
+        self._epoch_s = epoch_s
         if self.utility is not None:
             self._drive_utility_realtime(epoch_s)
             return
@@ -241,12 +243,28 @@ class Coordinator:
         while True:
             mark = self.wake.mark()
             self.losses.check()
+            self._check_pace()
             left = wall_s - time.time()
             if left <= 0:
                 return
             for order in self.restarts.due_realtime():
                 self._resume(order)
             self.wake.wait(mark, min(left, 0.2))
+
+    def _check_pace(self) -> None:
+        """Real time: raises `FellBehindError` once an agent's newest state is ``timing.max_lag_s`` of wall time
+        behind its schedule — it can only fall further behind, and the run would end without its reports. The
+        lost and the restarting are not held to the schedule."""
+        if self._epoch_s is None:
+            return
+        run, lag_s = self.scenario.run, self.scenario.timing.max_lag_s
+        due = min(run.steps, int((time.time() - self._epoch_s - lag_s) * run.speed / run.dt))
+        if due <= 0:
+            return
+        excused = {*self.losses.lost_ids(), *self.restarts.restarting()}
+        behind = [a for a, late in zip(self.agents, self.intake.behind(due), strict=True) if late and a not in excused]
+        if behind:
+            raise FellBehindError(behind, len(self.agents), due, lag_s)
 
     def gather(self) -> None:
         """Until every agent's closing report is in (or it is lost)."""

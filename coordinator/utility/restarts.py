@@ -211,6 +211,11 @@ class Restarts:
                 print(f"coordinator: {g} was not back before the end of the run", flush=True)
             return [(self._groups[g], rec["lost_ns"], rec["lost_at_step"]) for g, rec in self._pending.items()]
 
+    def restarting(self) -> list[str]:
+        """The agents of the processes lost for restart and not resumed yet (they publish nothing meanwhile)."""
+        with self._lock:
+            return [a for g in self._pending for a in self._groups[g]]
+
     def outages(self) -> list[dict[str, Any]]:
         """Processes lost for restart that were only away (their states came again): outages, not restarts."""
         with self._lock:

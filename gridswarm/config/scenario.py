@@ -60,6 +60,8 @@ class TimingConfig(Strict):
     join_timeout_s: float = Field(30.0, gt=0, description="wait for every expected participant")
     step_timeout_s: float = Field(20.0, gt=0, description="lockstep: wait for one step's inputs")
     end_timeout_s: float = Field(20.0, gt=0, description="wait for closing reports")
+    max_lag_s: float = Field(5.0, gt=0, description="real time: stop the run when an agent's newest state is this "
+                             "many wall seconds behind its schedule (the machine cannot carry the swarm)")
 
 
 class RecordConfig(Strict):
@@ -145,6 +147,9 @@ class LaunchConfig(Strict):
     sched: Literal["auto", "normal"] = Field(
         "auto", description="CPU scheduling of agents and coordinator: auto = SCHED_BATCH in lockstep (no wake-up "
         "preemption; gridswarm.sched), the default policy in real time; normal: the default policy always")
+    over_capacity: Literal["refuse", "run"] = Field(
+        "refuse", description="a swarm the launcher estimates too large for this machine (memory, start-up, real-time "
+        "messages; gridswarm.coordinator.launch.capacity): refuse it up front, or run it anyway with a warning")
 
 
 class Burst(Strict):

@@ -31,11 +31,11 @@ import zenoh
 from gridswarm import messages, sched
 from gridswarm.batch import batch_body, batch_type
 from gridswarm.config.scenario import Scenario
-from gridswarm.errors import GridswarmError, RunAborted, StepTimeoutError
+from gridswarm.errors import CoordinatorAborted, GridswarmError, RunAborted, StepTimeoutError
 from gridswarm.family import bodies, family
 from gridswarm.impair import impairment
 from gridswarm.names import COORDINATOR, coord_key, family_keys, key
-from gridswarm.participants import Membership, expected_participants
+from gridswarm.participants import Membership, expected_participants, join_timeout
 from gridswarm.plan import ProcessPlan
 from gridswarm.runtime.clock import ABORT, LockstepClock, RealtimeClock, Tick
 from gridswarm.runtime.neighbours import NeighbourTable
@@ -90,6 +90,7 @@ class Agent:
         self._run_info: dict[str, Any] | None = None
         self._run_event = threading.Event()
         self._run_over = threading.Event()  # the coordinator's end or abort: it holds every report it will get
+        self._aborted = False  # the coordinator aborted the run (before announcing it: a failed join)
         self._declared: list[Any] = []
         self.clock: LockstepClock | RealtimeClock | None = None
         self.stepper: TickStepper | None = None  # the board: steps run in the tick callback
@@ -186,6 +187,7 @@ class Agent:
         if body is not None and body["state"] in ("end", "abort"):
             self._run_over.set()
         if body is not None and body["state"] == "abort":
+            self._aborted = True
             if isinstance(self.clock, LockstepClock):
                 self.clock.push(ABORT)
                 if self.stepper is not None:
@@ -235,11 +237,11 @@ class Agent:
         return self.credentials.sign(agent, payload) if self.credentials is not None else None
 
     def join(self) -> None:
-        self.membership.join(self.scenario.timing.join_timeout_s)
+        self.membership.join(join_timeout(self.scenario, self.ids[0]))
 
     def wait_for_run(self) -> dict[str, Any]:
         if not self._run_event.wait(self.scenario.timing.join_timeout_s) or self._run_info is None:
-            raise RunAborted("no run announcement from the coordinator")
+            raise CoordinatorAborted() if self._aborted else RunAborted("no run announcement from the coordinator")
         if self.scenario.mode == "realtime":
             info = self._run_info
             self.clock = RealtimeClock(info["steps"], info["dt"], info["speed"], info["epoch_ns"])

@@ -14,7 +14,7 @@ import queue
 import time
 from dataclasses import dataclass, field
 
-from gridswarm.errors import RunAborted, StepTimeoutError
+from gridswarm.errors import CoordinatorAborted, RunAborted, StepTimeoutError
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,7 +50,7 @@ class LockstepClock:
         """Whether ``tick`` is the one to step now: False for a repeated one; raises `RunAborted` for an abort or
         a tick ahead of ``expected`` (shared by this iterator and `gridswarm.runtime.tickstep`)."""
         if tick is ABORT:
-            raise RunAborted("the coordinator aborted the run")
+            raise CoordinatorAborted()
         if tick.k > expected:
             raise RunAborted(f"tick {tick.k} arrived while waiting for tick {expected}")
         return tick.k == expected
@@ -94,7 +94,7 @@ class RealtimeClock:
     def __iter__(self):
         for k in range(self.steps + 1):
             if self.aborted:
-                raise RunAborted("the coordinator aborted the run")
+                raise CoordinatorAborted()
             wait = self.due(k) - time.time()
             if wait > 0:
                 time.sleep(wait)

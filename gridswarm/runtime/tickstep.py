@@ -15,7 +15,7 @@ import threading
 import time
 from collections.abc import Callable
 
-from gridswarm.errors import RunAborted, StepTimeoutError
+from gridswarm.errors import CoordinatorAborted, StepTimeoutError
 from gridswarm.runtime.clock import LockstepClock, Tick
 
 
@@ -49,7 +49,7 @@ class TickStepper:
 
     def abort(self) -> None:
         with self._cond:
-            self._error = self._error or RunAborted("the coordinator aborted the run")
+            self._error = self._error or CoordinatorAborted()
             self._cond.notify_all()
 
     def _take(self, tick: Tick) -> None:
