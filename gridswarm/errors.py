@@ -68,15 +68,16 @@ class StepTimeoutError(GridswarmError):
 
 
 class FellBehindError(GridswarmError):
-    """Real time: agents fell this far behind the wall clock; the machine cannot carry the swarm at this pace."""
+    """Real time: agents publish their states this late; the machine cannot carry the swarm at this pace."""
 
-    def __init__(self, behind: Iterable[str], agents: int, step: int, lag_s: float) -> None:
+    def __init__(self, behind: Iterable[str], agents: int, worst_s: float, lag_s: float) -> None:
         self.behind = sorted(behind)
         shown = ", ".join(self.behind[:6]) + (" …" if len(self.behind) > 6 else "")
-        super().__init__(f"real time fell behind: {len(self.behind)} of {agents} agents had not published step "
-                         f"{step} {lag_s:g} s after it was due ({shown}); this machine cannot carry the swarm "
-                         "at this pace — use shard hosts (launch.agents_per_process with launch.batch), fewer "
-                         "agents, a longer run.dt or a lower run.speed")
+        super().__init__(f"real time fell behind: {len(self.behind)} of {agents} agents published states more than "
+                         f"timing.max_lag_s = {lag_s:g} s after they were due (up to {worst_s:.1f} s: {shown}); "
+                         "this machine cannot carry the swarm at this pace — use shard hosts "
+                         "(launch.agents_per_process with launch.batch), fewer agents, a longer run.dt or a lower "
+                         "run.speed")
 
 
 class ProcessFailedError(GridswarmError):

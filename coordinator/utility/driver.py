@@ -252,19 +252,17 @@ class Coordinator:
             self.wake.wait(mark, min(left, 0.2))
 
     def _check_pace(self) -> None:
-        """Real time: raises `FellBehindError` once an agent's newest state is ``timing.max_lag_s`` of wall time
-        behind its schedule — it can only fall further behind, and the run would end without its reports. The
-        lost and the restarting are not held to the schedule."""
+        """Real time: raises `FellBehindError` once an agent publishes its states ``timing.max_lag_s`` of wall time
+        after they were due — so far behind, it only falls further, and the run would end without its report.
+        The lost and the restarting are not held to the schedule."""
         if self._epoch_s is None:
             return
         run, lag_s = self.scenario.run, self.scenario.timing.max_lag_s
-        due = min(run.steps, int((time.time() - self._epoch_s - lag_s) * run.speed / run.dt))
-        if due <= 0:
-            return
+        lag = self.intake.published_lag(self._epoch_s, run.dt / run.speed)
         excused = {*self.losses.lost_ids(), *self.restarts.restarting()}
-        behind = [a for a, late in zip(self.agents, self.intake.behind(due), strict=True) if late and a not in excused]
+        behind = [a for a, late in zip(self.agents, lag > lag_s, strict=True) if late and a not in excused]
         if behind:
-            raise FellBehindError(behind, len(self.agents), due, lag_s)
+            raise FellBehindError(behind, len(self.agents), float(lag.max()), lag_s)
 
     def gather(self) -> None:
         """Until every agent's closing report is in (or it is lost)."""

@@ -15,8 +15,8 @@ told to excuse (the lost) are not waited for.
 
 Threads: `on_state`, `decoded` and `count` run on Zenoh's callback threads, several at once (one per
 subscriber); the barrier (`expect`, `excuse`, `complete`, `late`) and the readers (`latest`, `board`,
-`seq_range`, `behind`) on whichever thread asks, the driver's mostly. One lock guards every array; nothing is
-called while it is held (``on_complete`` runs after it is released).
+`seq_range`, `behind`, `published_lag`) on whichever thread asks, the driver's mostly. One lock guards every
+array; nothing is called while it is held (``on_complete`` runs after it is released).
 """
 
 from __future__ import annotations
@@ -183,6 +183,15 @@ class Intake:
 
     def _behind(self, k: int) -> np.ndarray:
         return np.min(np.stack(list(self._seq.values())), axis=0) < k
+
+    def published_lag(self, epoch_s: float, period_s: float) -> np.ndarray:
+        """Real time, per column: how long after its step was due (``epoch_s + seq · period_s``) the newest state
+        was published, s, by the sender's own stamp — so a link that is down makes no agent look late; 0 before
+        its first state."""
+        with self._lock:
+            lags = [np.where(seq >= 0, t_pub / 1e9 - (epoch_s + seq * period_s), 0.0)
+                    for seq, t_pub in zip(self._seq.values(), self._t_pub.values(), strict=True)]
+        return np.max(np.stack(lags), axis=0)
 
     def seq_range(self, columns: np.ndarray) -> tuple[int, int]:
         """The oldest and the newest step of these agents' newest states, over every channel."""

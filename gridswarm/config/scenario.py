@@ -60,8 +60,8 @@ class TimingConfig(Strict):
     join_timeout_s: float = Field(30.0, gt=0, description="wait for every expected participant")
     step_timeout_s: float = Field(20.0, gt=0, description="lockstep: wait for one step's inputs")
     end_timeout_s: float = Field(20.0, gt=0, description="wait for closing reports")
-    max_lag_s: float = Field(5.0, gt=0, description="real time: stop the run when an agent's newest state is this "
-                             "many wall seconds behind its schedule (the machine cannot carry the swarm)")
+    max_lag_s: float = Field(5.0, gt=0, description="real time: stop the run when an agent publishes its states this "
+                             "many wall seconds after they were due (the machine cannot carry the swarm)")
 
 
 class RecordConfig(Strict):
