@@ -217,7 +217,8 @@ def run_scenario(path: Path, mode: str, overrides: list[str], timeout_s: float,
     """
     from gridswarm.coordinator.launch.launcher import launch, resolve
 
-    scenario = resolve(path, mode, overrides)
+    # benchmarks measure beyond the machine's budget on purpose (docs/scale.md): no refusal, no stop for lag
+    scenario = resolve(path, mode, [*overrides, "launch.over_capacity=run", "timing.max_lag_s=3600"])
     out = Path(tempfile.mkdtemp(prefix="gs-bench-"))
     sampler = SwarmSampler().watch(out / "logs" / "coordinator.log") if sample else None
     t0 = time.perf_counter()

@@ -77,7 +77,8 @@ class Workload:
 
 def overrides(n: int, steps: int, dt: float, record: bool, exchange: str = "auto", sched: str = "auto") -> list[str]:
     return [f"kuramoto.n={n}", f"run.duration={steps * dt!r}", f"record.enabled={str(record).lower()}",
-            f"launch.exchange={exchange}", f"launch.sched={sched}"]
+            f"launch.exchange={exchange}", f"launch.sched={sched}",
+            "launch.over_capacity=run"]  # N = 64 and more is measured where the launcher would refuse it
 
 
 # -- framework -----------------------------------------------------------------------------------------------

@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from gridswarm.errors import GridswarmError, RunAborted, StepTimeoutError
+from gridswarm.errors import CoordinatorAborted, GridswarmError, RunAborted, StepTimeoutError
 from gridswarm.runtime.clock import ABORT, LockstepClock, Tick
 from gridswarm.runtime.tickstep import TickStepper
 
@@ -121,4 +121,4 @@ def test_abort_wakes_the_main_thread(how: str) -> None:
     s.offer(Tick(0))
     s.abort() if how == "abort()" else s.offer(ABORT)
     t.join(2)
-    assert not t.is_alive() and [type(e) for e in raised] == [RunAborted]
+    assert not t.is_alive() and [type(e) for e in raised] == [CoordinatorAborted]
