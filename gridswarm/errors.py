@@ -100,7 +100,7 @@ class CoordinatorAborted(RunAborted):
     """An agent stops because the coordinator aborted the run; the reason is the coordinator's (its summary).
     Its own exit code tells the launcher to report that reason rather than blame the agent."""
 
-    exit_code = 3
+    exit_code = 4  # 3 is the router image's (netem could not be applied)
 
     def __init__(self) -> None:
         super().__init__("the coordinator aborted the run")
