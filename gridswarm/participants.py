@@ -66,13 +66,15 @@ class Presence:
         if sample.kind == zenoh.SampleKind.PUT and who in self.expected and self.on_join is not None:
             self.on_join(who)
 
-    def wait_all(self, timeout_s: float, what: str) -> None:
+    def wait_all(self, timeout_s: float, what: str, said_s: float | None = None) -> None:
+        """Until every expected participant is present; ``said_s``: the timeout the error names, when the wait
+        is the rest of a longer one."""
         deadline = time.monotonic() + timeout_s
         with self._cond:
             while not self.expected <= self.present:
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    raise MissingAgentsError(what, self.expected - self.present, timeout_s)
+                    raise MissingAgentsError(what, self.expected - self.present, said_s or timeout_s)
                 self._cond.wait(left)
 
     def close(self) -> None:

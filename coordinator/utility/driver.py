@@ -114,9 +114,11 @@ class Coordinator:
     # -- the run ------------------------------------------------------------------------------------------
     def start(self) -> dict[str, Any]:
         """Handshake, then announce the run; returns the announcement."""
-        timing = self.scenario.timing
-        self.membership.join(join_timeout(self.scenario, COORDINATOR))
-        self.ready.wait_all(timing.join_timeout_s, "coordinator waiting for ready participants")
+        timeout = join_timeout(self.scenario, COORDINATOR)
+        deadline = time.monotonic() + timeout  # alive and ready together, within the agents' own join timeout
+        self.membership.join(timeout)
+        self.ready.wait_all(max(0.0, deadline - time.monotonic()), "coordinator waiting for ready participants",
+                            timeout)
         run = self.scenario.run
         lead = REALTIME_LEAD_S if self.scenario.mode == "realtime" else 0.0
         print(f"coordinator: {len(self.agents)} agents ready after {time.monotonic() - self._t_open:.2f} s", flush=True)

@@ -36,9 +36,12 @@ def test_what_exceeds_the_budget_is_named_with_its_numbers() -> None:
     (rate,) = [p for p in found if "deliveries/s" in p]
     assert "422,400 deliveries/s" in rate and "32,000/s" in rate
     _, found = _load("kuramoto.n=200")
-    assert [p.split(" ")[3] for p in found] == ["need", "take"]  # memory (20 GB) and the join (141 s)
+    assert [p.split(" ")[3] for p in found] == ["need", "take"]  # memory (20 GB) and the join (≈ 880 s)
     assert _load("kuramoto.n=200", "timing.join_timeout_s=600")[1][0].endswith("is the limit")  # memory remains
 
 
-def test_a_lockstep_swarm_of_the_benchmarks_fits() -> None:
-    assert _load("kuramoto.n=64")[1] == []  # benchmarks/lockstep.py and scale.py run 64 one-agent processes
+def test_the_join_of_one_agent_processes_bounds_their_count() -> None:
+    assert _load("kuramoto.n=48")[1] == []
+    (join,) = _load("kuramoto.n=64")[1]  # 64 did not join within 30 s here
+    assert join.startswith("64 agent processes take ≈ 29 s to join") and "timing.join_timeout_s = 30 s" in join
+    assert _load("kuramoto.n=64", "timing.join_timeout_s=60")[1] == []
