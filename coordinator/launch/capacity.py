@@ -87,9 +87,14 @@ class OverCapacityError(UsageError):
     def __init__(self, problems: list[str], agents: int, n_cores: int) -> None:
         self.problems = problems
         per_host = math.ceil(agents / (2 * n_cores))  # two shard hosts a core: 4 here ran N = 200 in 8 s
-        super().__init__(f"this machine cannot carry the swarm: {'; '.join(problems)}; use shard hosts "
-                         f"(--set launch.agents_per_process={per_host} --set launch.batch=true) or fewer agents, "
-                         "or --set launch.over_capacity=run to run it anyway")
+        self.hint = f"use shard hosts (--set launch.agents_per_process={per_host} --set launch.batch=true)"
+        super().__init__(f"this machine cannot carry the swarm: {'; '.join(problems)}; {self.hint} or fewer "
+                         "agents, or --set launch.over_capacity=run to run it anyway")
+
+    def warning(self) -> str:
+        """The same finding for a run that goes ahead (``launch.over_capacity = "run"``)."""
+        return (f"warning: this machine cannot carry the swarm: {'; '.join(self.problems)}; running it anyway "
+                f"(launch.over_capacity = \"run\") — else {self.hint}")
 
 
 def problems(scenario: Scenario, load: Load, budget: Budget = BUDGET, n_cores: int | None = None,
@@ -128,7 +133,7 @@ def check(scenario: Scenario, out: Path) -> None:
         return
     error = OverCapacityError(found, load.agents, cores())
     if scenario.launch.over_capacity == "run":
-        print(f"warning: {error} (launch.over_capacity = \"run\": running it)", file=sys.stderr, flush=True)
+        print(error.warning(), file=sys.stderr, flush=True)
         return
     save_summary(out, {"run_id": scenario.run.name, "mode": scenario.mode, "state": REFUSED, "reason": str(error),
                        "capacity": {**asdict(load), "deliveries_per_s": round(load.deliveries_per_s),
