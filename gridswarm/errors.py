@@ -67,6 +67,19 @@ class StepTimeoutError(GridswarmError):
         super().__init__(f"step {step}: no input within {timeout_s:g} s from {shown}")
 
 
+class FellBehindError(GridswarmError):
+    """Real time: agents publish their states this late; the machine cannot carry the swarm at this pace."""
+
+    def __init__(self, behind: Iterable[str], agents: int, worst_s: float, lag_s: float) -> None:
+        self.behind = sorted(behind)
+        shown = ", ".join(self.behind[:6]) + (" …" if len(self.behind) > 6 else "")
+        super().__init__(f"real time fell behind: {len(self.behind)} of {agents} agents published states more than "
+                         f"timing.max_lag_s = {lag_s:g} s after they were due (up to {worst_s:.1f} s: {shown}); "
+                         "this machine cannot carry the swarm at this pace — use shard hosts "
+                         "(launch.agents_per_process with launch.batch), fewer agents, a longer run.dt or a lower "
+                         "run.speed")
+
+
 class ProcessFailedError(GridswarmError):
     """A process of a launched run exited badly; carries the tail of its stderr."""
 
@@ -81,3 +94,13 @@ class ProcessFailedError(GridswarmError):
 class RunAborted(GridswarmError):
     def __init__(self, reason: str) -> None:
         super().__init__(f"run aborted: {reason}")
+
+
+class CoordinatorAborted(RunAborted):
+    """An agent stops because the coordinator aborted the run; the reason is the coordinator's (its summary).
+    Its own exit code tells the launcher to report that reason rather than blame the agent."""
+
+    exit_code = 4  # 3 is the router image's (netem could not be applied)
+
+    def __init__(self) -> None:
+        super().__init__("the coordinator aborted the run")
