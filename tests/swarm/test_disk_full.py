@@ -23,7 +23,7 @@ from gridswarm.agents.kuramoto import STATE  # registers kuramoto.state
 from gridswarm.coordinator.launch.launcher import launch, resolve
 from gridswarm.coordinator.record.mcap_writer import McapRecorder, RecorderWriteError
 from gridswarm.coordinator.record.recover import recover
-from gridswarm.errors import ProcessFailedError
+from gridswarm.errors import RunAborted
 from gridswarm.wire import encode
 
 pytestmark = pytest.mark.timeout(90)
@@ -80,7 +80,7 @@ def test_a_full_disk_aborts_the_run_and_says_why(small_disk: Path, tmp_path: Pat
     out.mkdir()
     (out / "run.mcap").symlink_to(small_disk / "run.mcap")  # the recording's volume fills; the rest has room
     scenario = resolve(kuramoto, "lockstep", ["kuramoto.n=4", "run.duration=6", "record.chunk_bytes=4096"])
-    with pytest.raises(ProcessFailedError):  # the first of the aborted processes to exit non-zero
+    with pytest.raises(RunAborted, match="recorder failed"):  # the coordinator's reason, not the first process to exit
         launch(scenario, out, timeout_s=60)
     said = (out / "logs" / "recorder.log").read_text()
     assert f"recorder: {out / 'run.mcap'}: cannot write (ENOSPC: No space left on device)" in said, said
