@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import zenoh
 
 from gridswarm import messages, sched
@@ -262,9 +263,11 @@ class Coordinator:
         run, lag_s = self.scenario.run, self.scenario.timing.max_lag_s
         lag = self.intake.published_lag(self._epoch_s, run.dt / run.speed)
         excused = {*self.losses.lost_ids(), *self.restarts.restarting()}
-        behind = [a for a, late in zip(self.agents, lag > lag_s, strict=True) if late and a not in excused]
-        if behind:
-            raise FellBehindError(behind, len(self.agents), float(lag.max()), lag_s)
+        held = np.array([a not in excused for a in self.agents], dtype=bool)
+        late = held & (lag > lag_s)
+        if late.any():  # the worst lag named is of those held to the schedule, never of an excused agent
+            raise FellBehindError([a for a, x in zip(self.agents, late, strict=True) if x], len(self.agents),
+                                  float(lag[late].max()), lag_s)
 
     def gather(self) -> None:
         """Until every agent's closing report is in (or it is lost)."""

@@ -107,7 +107,6 @@ class ViewerNode:
         self.sink = sink
         self.flush_s = flush_s
         self.admission = admission
-        self._credentials = admission.credentials if admission is not None else None  # signed catch-up replies
         self.inbox: queue.SimpleQueue[tuple[str, bytes, bytes | None, int]] = queue.SimpleQueue()
         self.conv = Converter()
         self.drops = DropCounter()
@@ -145,7 +144,7 @@ class ViewerNode:
         heard: list[Heard] = []
         if self.present:  # the recorder's token may still be on its way: its queryable is asked all the same
             try:
-                heard = history(self.session, self.run, self._credentials)
+                heard = history(self.session, self.run, self.admission.credentials if self.admission else None)
             except NoAnswer as exc:
                 self.no_history = str(exc) if RECORDER in self.present else "the run has no recorder on the bus"
         self.overlap.remember(heard)
