@@ -283,9 +283,10 @@ def _without_reports(summary: dict[str, Any], swarm: Swarm) -> None:
 
 
 def coordinator_abort(name: str, code: int | None, out: Path, run_id: str) -> RunAborted | None:
-    """The coordinator aborted the run — it exited badly, or an agent stopped for its abort (`CoordinatorAborted`'s
-    exit code): the error is the coordinator's reason from its summary, one line — else None."""
-    if name != "coordinator" and code != CoordinatorAborted.exit_code:
+    """The coordinator aborted the run — it exited badly, an agent stopped for its abort (`CoordinatorAborted`'s
+    exit code), or the recorder failed (it tells the coordinator why, which aborts with that reason): the error
+    is the coordinator's reason from its summary, one line — else None."""
+    if name not in ("coordinator", "recorder") and code != CoordinatorAborted.exit_code:
         return None
     where = find(out / "summary.json", run_id)
     with contextlib.suppress(OSError, ValueError):

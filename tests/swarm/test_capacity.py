@@ -65,16 +65,18 @@ def test_a_realtime_swarm_run_anyway_is_stopped_when_it_falls_behind(tmp_path: P
 
 
 def test_a_join_that_fails_ends_with_a_summary_naming_who_is_missing(tmp_path: Path) -> None:
-    """No Python process starts and joins in 0.2 s: the coordinator gives up, aborts the waiting agents and
-    writes the summary; the launcher reports the coordinator's reason, not an agent."""
+    """kuramoto/4 comes from a bridge configured for another run, so it never joins this one: the coordinator gives
+    up after timing.join_timeout_s, aborts the waiting agents and writes the summary; the launcher reports the
+    coordinator's reason, not an agent."""
     out = tmp_path / "run"
-    proc = gridswarm("run", KURAMOTO, "--set", "kuramoto.n=4", "--set", "timing.join_timeout_s=0.2",
-                     "--out", str(out), check=False, timeout=90)
+    astray = '[{ids = ["kuramoto/4"], command = ["agent", "--set", "run.name=another-run"]}]'
+    proc = gridswarm("run", KURAMOTO, "--set", "kuramoto.n=4", "--set", "timing.join_timeout_s=3",
+                     "--set", f"launch.bridges={astray}", "--out", str(out), check=False, timeout=90)
     assert proc.returncode == 1, proc.stderr
     line = _error_line(proc.stderr)
     assert line.startswith("error: run aborted: coord/0 waiting for participants:") and "missing" in line, line
     result = summary(out)
-    assert result["state"] == "failed" and "missing after 0.2 s" in result["reason"]
+    assert result["state"] == "failed" and "missing after 3 s" in result["reason"]
     missing = result["reason"].split(": ")[-1].split(", ")
-    assert missing and set(missing) <= {*(f"kuramoto/{i}" for i in range(1, 5)), "recorder/0"}
+    assert missing == ["kuramoto/4"], result["reason"]  # the others joined within the 3 s
     assert processes_mentioning(str(out)) == []
