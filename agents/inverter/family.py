@@ -53,6 +53,7 @@ from gridswarm.family import Array, Family, Inputs, Population, Published, Setti
 from gridswarm.graphs import adjacency
 from gridswarm.names import agent_id
 from gridswarm.series import Series
+from gridswarm.timeline import refs_at
 from gridswarm.wire import Field as WireField
 from gridswarm.wire import MessageType, register
 
@@ -115,9 +116,9 @@ def network_of(p: InverterParams) -> Network:
     return build(p.n, p.per_inverter("E"), p.E_load, p.per_inverter("X"), list(p.lines))
 
 
-def initial_state(p: InverterParams, net: Network, graph: Array) -> Array:
-    """(N, 5 + N) rows: the controller's steady state at P_load (restored frequency with a common Ω for the
-    secondary controllers, the droop deviation without), or a flat start."""
+def initial_state(p: InverterParams, net: Network, graph: Array, p_load: float) -> Array:
+    """(N, 5 + N) rows: the controller's steady state at the load ``p_load`` in force at t = 0 (pu; restored
+    frequency with a common Ω for the secondary controllers, the droop deviation without), or a flat start."""
     n = p.n
     m, p_star = p.per_inverter("m"), p.per_inverter("P_star")
     x = np.zeros((n, C + n + 2))
@@ -127,15 +128,15 @@ def initial_state(p: InverterParams, net: Network, graph: Array) -> Array:
     elif p.control == "none":
         omega_sec = np.zeros(n)
     else:
-        omega_sec = np.full(n, (p.P_load - p_star.sum()) / (1.0 / m).sum())
+        omega_sec = np.full(n, (p_load - p_star.sum()) / (1.0 / m).sum())
     x[:, OMEGA] = omega_sec
     x[:, cols["c"]] = p.c * graph
     if p.start == "flat":
         theta = np.zeros(n)
         x[:, cols["P"]] = injections(theta, np.tile(theta, (n, 1)), net.b, net.b_load,
-                                     load_angle(np.tile(theta, (n, 1)), net.b_load, p.P_load))
+                                     load_angle(np.tile(theta, (n, 1)), net.b_load, p_load))
         return x
-    omega, power = droop_share(m, p_star, omega_sec, p.P_load)
+    omega, power = droop_share(m, p_star, omega_sec, p_load)
     x[:, THETA] = angles_for(net, power)
     x[:, W] = omega
     x[:, cols["P"]] = power
@@ -165,7 +166,9 @@ class InverterFamily(Family[InverterSettings]):
         cyber = graph & distributed
         if distributed and p.output == "network":
             cyber = cyber | np.eye(n, dtype=bool)  # the own output comes back over the network
-        x0 = initial_state(p, net, graph)
+        # the reference in force at t = 0 overrides [inverter] P_load, so the start is its equilibrium (no step at 0)
+        p_load = float(refs_at(scenario, 0.0).get("P_load", p.P_load))
+        x0 = initial_state(p, net, graph, p_load)
 
         def full(v: float) -> Array:  # a scalar parameter, one row per agent
             return np.full(n, v, dtype=float)
@@ -182,7 +185,7 @@ class InverterFamily(Family[InverterSettings]):
             listens={"phys": net.listens(), "cyber": cyber},
             settings=InverterSettings(
                 control=p.control, network_output=p.output == "network", seed=scenario.run.seed, k_capi=k_capi,
-                P_load=p.P_load, b_load=net.b_load, theta0=x0[:, THETA].copy(),
+                P_load=p_load, b_load=net.b_load, theta0=x0[:, THETA].copy(),
             ),
         )
 

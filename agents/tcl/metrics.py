@@ -71,6 +71,17 @@ def duty(s: Array) -> Array:
     return np.asarray(s, dtype=float).mean(axis=0)
 
 
+def cycle_duty(s: Array) -> float:
+    """Fraction of samples ON over whole cycles of one 0/1 signal: from its first ON switching to its last, so a
+    cycle cut off by either end of the run cannot bias it (the plain `duty` of a 60 h run of a 5.6 h cycle can be
+    off by a fifth of a point). Raises ValueError with fewer than two ON switchings (no whole cycle)."""
+    s = np.asarray(s, dtype=float)
+    on = np.flatnonzero((s[1:] > 0.5) & (s[:-1] < 0.5)) + 1
+    if len(on) < 2:
+        raise ValueError(f"no whole cycle: the signal turns ON {len(on)} time(s)")
+    return float(s[on[0] : on[-1]].mean())
+
+
 def switch_on_times(s: Array, dt: float) -> Array:
     """Sample times (s) at which a 0/1 signal turns ON."""
     s = np.asarray(s, dtype=float)

@@ -42,6 +42,19 @@ def test_droop_alone_shares_power_as_m2_over_m1_and_keeps_its_deviation() -> Non
     assert abs(tr.power[-1].sum() - 0.67) < 1e-3  # lossless lines: the inverters serve exactly the load
 
 
+@pytest.mark.parametrize("control", ["dapi", "radapi", "none"])
+def test_the_load_reference_alone_sets_the_equilibrium_start(control: str) -> None:
+    """``refs.P_load = 0.40`` with ``[inverter] P_load`` left at 0.33 starts at the 0.40 pu equilibrium: nothing
+    moves at t = 0 without the disturbance (the old start sat at 0.33 and stepped to 0.40 on the first step)."""
+    tr = _run(f"inverter.control={control}", "inverter.sigma=0", "refs.P_load=0.40", "timeline=[]", "run.duration=2")
+    assert tr.power[0].sum() == pytest.approx(0.40, abs=1e-9)
+    assert np.max(np.abs(tr.power - tr.power[0])) < 1e-9
+    assert np.max(np.abs(tr.omega - tr.omega[0])) < 1e-9
+    assert np.max(np.abs(tr.omega_sec - tr.omega_sec[0])) < 1e-9
+    if control == "none":  # droop alone keeps its deviation −P_L / Σ 1/m_i
+        assert tr.omega[0] == pytest.approx(-0.40 / np.sum(1 / M), rel=1e-9)
+
+
 def test_dapi_restores_the_frequency_and_keeps_the_sharing(dapi: Trace) -> None:
     scale = 0.34 / np.sum(1 / M)  # the droop-only deviation of the step
     settle = settling_time(dapi.t, np.max(np.abs(dapi.omega), axis=1), FREQUENCY_BAND * scale, 5.0, 44.0)

@@ -63,12 +63,23 @@ def test_phase_model_matches_the_hybrid_model(power: float) -> None:
     hybrid, dt = _single("thermostat", power)
     phase, _ = _single("kuramoto", power)
     f_hybrid, f_phase = cm.dominant_frequency(hybrid, dt), cm.dominant_frequency(phase, dt)
-    assert cm.duty(phase) == pytest.approx(cm.duty(hybrid), rel=0.01)
+    assert cm.cycle_duty(phase) == pytest.approx(cm.cycle_duty(hybrid), rel=0.01)
     assert f_phase == pytest.approx(f_hybrid, rel=0.01)
     want = {14.0: (0.429, 4.31), 12.0: (0.500, 3.77)}[power]  # duty, ω rad/h from (3.10)
-    assert cm.duty(hybrid) == pytest.approx(want[0], abs=0.003)
+    assert cm.cycle_duty(hybrid) == pytest.approx(want[0], abs=0.001)
     assert 2 * math.pi * HOUR * f_hybrid == pytest.approx(want[1], rel=0.005)
     assert 2 * math.pi * HOUR / cm.mean_period(hybrid, dt) == pytest.approx(want[1], rel=0.005)
+
+
+def test_cycle_duty_counts_whole_cycles_only() -> None:
+    """A hand-made 3-on / 4-off cycle (duty 3/7) cut at both ends: the plain mean is biased by the partial cycles,
+    the whole-cycle duty is exactly 3/7; a signal without two ON switchings has no whole cycle."""
+    cycle = [1, 1, 1, 0, 0, 0, 0]
+    s = np.array([1, 0, 0] + cycle * 5 + [1, 1])  # starts in a cut-off cycle, ends inside an ON interval
+    assert cm.duty(s) != pytest.approx(3 / 7, abs=0.01)
+    assert cm.cycle_duty(s) == pytest.approx(3 / 7, abs=1e-12)
+    with pytest.raises(ValueError, match="no whole cycle"):
+        cm.cycle_duty(np.array([0, 0, 1, 1, 1]))
 
 
 def test_ensemble_desynchronizes_from_a_synchronized_start() -> None:

@@ -33,9 +33,9 @@ def hybrid_and_single(out: Path, quick: bool) -> list[Row]:
             runs[model, power] = engine("ch3_single", [f"tcl.model={model}", f"tcl.unit.power_kw={power}",
                                                        "run.dt=36", f"run.duration={hours * HOUR}"])
         hyb, pha = runs["thermostat", power], runs["kuramoto", power]
-        d_h, d_p = cm.duty(hyb.s[:, 0]), cm.duty(pha.s[:, 0])
+        d_h, d_p = cm.cycle_duty(hyb.s[:, 0]), cm.cycle_duty(pha.s[:, 0])
         rows.append(Row("§3.1.1 hybrid model (3.1), Table 3.1", f"duty cycle at P = {power:g} kW",
-                        43.0 if power == 14 else 50.0, 100 * d_h, "T_s = 20 °C; s(t) sampled every 36 s",
+                        43.0 if power == 14 else 50.0, 100 * d_h, "T_s = 20 °C; s(t) every 36 s, over whole cycles",
                         "%", f"(3.10) cycle: {100 * hyb.pop.params['duty'][0]:.2f} %"))
         f_h, f_p = cm.dominant_frequency(hyb.s[:, 0], hyb.dt), cm.dominant_frequency(pha.s[:, 0], pha.dt)
         rows.append(Row("§3.3.1 / Fig 3.9 single TCL", f"phase model (3.9) vs hybrid, P = {power:g} kW: duty",
