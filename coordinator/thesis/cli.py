@@ -1,9 +1,10 @@
 """`gridswarm reproduce CHAPTER`: a thesis chapter's numbers beside ours, as a table and as JSON.
 
 A chapter is a package ``gridswarm.coordinator.thesis.<chapter>`` whose ``reproduce`` module has
-``experiments(out: Path, quick: bool) -> list[Step]`` (named steps, each returning its rows) and
-``reproduce(out, quick)`` running them all; this command runs the steps with a progress bar, prints the rows and writes
-``OUT/<chapter>.json`` (one object per thesis number) so a machine can compare. The ch. 2 attack experiment is
+``experiments(out: Path, quick: bool, runner: str) -> list[Step]`` (named steps, each returning its rows) and
+``RUNNERS`` (the runners it offers, the fastest first: the default); this command runs the steps with a progress bar,
+prints the rows and writes ``OUT/<chapter>.json`` (one object per row, each with its ``kind`` and ``runner``) so a
+machine can compare. The ch. 2 attack experiment is
 ``gridswarm attack ch2``, beside the attacker's own commands.
 """
 
@@ -18,9 +19,11 @@ import typer
 
 from gridswarm.coordinator.attack.cli import attack_app
 from gridswarm.coordinator.thesis.rows import Row, Step, print_rows
+from gridswarm.errors import UsageError
 
 Chapter = Literal["ch2", "ch3", "ch4"]
 CHAPTERS = get_args(Chapter)
+RunnerName = Literal["engine", "lockstep", "realtime"]
 SetOpt = Annotated[list[str] | None, typer.Option("--set", metavar="KEY=VALUE",
                                                   help="override a scenario value: dotted.key=value")]
 
@@ -33,24 +36,40 @@ def register(app: typer.Typer) -> None:
             "gridswarm-reproduce"
         ),
         quick: Annotated[bool, typer.Option(help="shorter runs, for a smoke check")] = False,
+        runner: Annotated[RunnerName | None, typer.Option(
+            help="engine: in process (the default: the fastest, the same numbers); lockstep: every experiment as "
+                 "agent processes over Zenoh, metrics from the recording, plus max |lockstep − engine| per "
+                 "experiment; realtime: the delay and fault experiments on the wall clock beside lockstep")] = None,
+        only: Annotated[list[str] | None, typer.Option(
+            "--only", metavar="TEXT", help="run only the steps whose name contains TEXT (repeatable)")] = None,
     ) -> None:
         """Run every experiment of a thesis chapter; print the thesis's numbers beside ours.
 
         \b
         Example:
           gridswarm reproduce ch3 --quick --out repro-ch3
+          gridswarm reproduce ch2 --runner lockstep --quick --only "Table 2.1"
         """
         from gridswarm.coordinator.outputs import writable_dir
         from gridswarm.coordinator.progress import progress
 
-        writable_dir(out, "--out")
         module = importlib.import_module(f"gridswarm.coordinator.thesis.{chapter}.reproduce")
-        steps: list[Step] = module.experiments(out, quick)
+        offered: tuple[str, ...] = module.RUNNERS
+        chosen = runner or offered[0]
+        if chosen not in offered:
+            raise UsageError(f"--runner {chosen}: {chapter} offers {' | '.join(offered)}")
+        writable_dir(out, "--out")
+        steps: list[Step] = module.experiments(out, quick, chosen)
+        if only:
+            steps = [s for s in steps if any(text in s.name for text in only)]
+            if not steps:
+                names = "; ".join(s.name for s in module.experiments(out, quick, chosen))
+                raise UsageError(f"--only {' / '.join(only)} matches no step of {chapter}: {names}")
         rows: list[Row] = []
-        with progress(f"reproduce {chapter}", len(steps)) as bar:
-            for k, (name, run) in enumerate(steps):
-                bar.update(k, detail=name)
-                rows += run()
+        with progress(f"reproduce {chapter} ({chosen})", len(steps)) as bar:
+            for k, step in enumerate(steps):
+                bar.update(k, detail=step.name)
+                rows += step.rows()
         (out / f"{chapter}.json").write_text(json.dumps([r.as_dict() for r in rows], indent=2))
         print_rows(chapter, rows)
         typer.echo(f"{len(rows)} rows → {out / (chapter + '.json')}")

@@ -44,6 +44,7 @@ class Experiment:
     thesis: dict[str, tuple[float | str, float | str, float | str]]  # metric → (RADAPI, DAPI, Net Gain %)
     what: str
     dapi_from: str | None = None  # take DAPI from another experiment's scenario (Table 2.4 reuses nominal)
+    dapi_note: str = ""  # why our DAPI cell differs from the thesis's, where it does
 
 
 def _same(radapi: float, dapi: float, gain: float) -> dict[str, tuple[float | str, float | str, float | str]]:
@@ -54,7 +55,9 @@ EXPERIMENTS = (
     Experiment("Table 2.1", "nominal", FIRST_STEP, _same(20.0, 30.0, 33.0),
                "nominal; settling after the 0.33 → 0.67 pu step at 5 s"),
     Experiment("Table 2.2", "delay", FIRST_STEP, _same(18.0, 40.0, 55.0),
-               "200–300 ms random delay on every cyber link (output and Ω); settling after the 5 s step"),
+               "200–300 ms random delay on every cyber link (output and Ω); settling after the 5 s step",
+               dapi_note="thesis 30 → 40 s with delay; ours barely moves: a 250 ms delay is small against DAPI's "
+                         "integrator time constants k = 4–6 s"),
     Experiment("Table 2.3", "malicious", Window(30.0, 45.0, STEP_PU),
                {"metric 1": (0.0, 3.0, "-"), "metric 2": (0.0, 3.0, "-"), "metric 3": (20.0, 35.0, 43.0)},
                "y_1 spoofed 10–30 s (bias + noise, ch2_malicious.toml); recovery after the attack ends at 30 s"),
@@ -64,6 +67,11 @@ EXPERIMENTS = (
 
 FAIR_NOTE = "symmetric c cancels from Σ k_i Ω̇_i, so restoration speed is k's, not the adaptation's"
 LITERAL_NOTE = "(2.27) has no k_i: RADAPI integrates 4–6× faster than DAPI; the gain is the k, not the adaptation"
+
+
+def reading_of(variant: str) -> str:
+    """The reading a variant of `VARIANTS` runs under: ``fair`` / ``literal`` for RADAPI, ``both`` otherwise."""
+    return variant.split("/")[1] if "/" in variant else "both"
 
 
 def _value(v: float | None) -> float | None:
@@ -86,13 +94,13 @@ def table_rows(exp: Experiment, measured: dict[str, dict[str, float | None]]) ->
                 Row(exp.table, f"{quantity}: RADAPI", thesis_radapi, _value(radapi), reading, "s",
                     unsettled if radapi is None else exp.what),
                 Row(exp.table, f"{quantity}: DAPI", thesis_dapi, _value(dapi), reading, "s",
-                    unsettled if dapi is None else "DAPI is the same under both readings"),
+                    unsettled if dapi is None else exp.dapi_note or "DAPI is the same under both readings"),
                 Row(exp.table, f"{quantity}: Net Gain (2.29)", thesis_gain, _value(net_gain(dapi, radapi)), reading,
                     "%", _gain_note(dapi, radapi, reading)),
             ]
     for variant, got in measured.items():
         rows.append(Row(f"{exp.table} (extra)", f"control effort Σ_i ∫|Ω̇_i| dt: {variant}", None,
-                        _value(got["effort"]), variant.split("/")[1] if "/" in variant else "both", "rad/s",
+                        _value(got["effort"]), reading_of(variant), "rad/s",
                         "total variation of the secondary inputs over the window; the thesis gives no number"))
     return rows
 

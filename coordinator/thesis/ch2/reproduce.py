@@ -1,14 +1,17 @@
 """`gridswarm reproduce ch2`: every ch. 2 scenario, Tables 2.1–2.4 beside ours, Figures like 2.5–2.7.
 
-The tables' cells come from in-process engine runs (each writes its own ``run.mcap``; every number is computed
-from the recording). Without ``--quick`` two distributed runs follow: the delayed scenario in real time (the
-agents' link reports measure the 250 ms) and the communication fault in lockstep (the links' losses, and the
-recording equal to the engine's bit for bit). See `ch2_experiments` for the readings and why the fair Net Gain is
-small.
+Runners (``--runner``): ``engine`` — the tables' cells from in-process engine runs (each writes its own
+``run.mcap``; every number is computed from the recording); without ``--quick`` two distributed runs follow (the
+delayed scenario in real time, whose link reports measure the 250 ms, and the communication fault in lockstep).
+``lockstep`` — every table and extra from runs of agent processes over Zenoh through the launcher, each checked
+against its engine run (a ``check`` row per experiment: max |lockstep − engine|, which must be 0). ``realtime`` —
+the delay (Table 2.2) and fault experiments on the wall clock with what the network really does, beside the same
+cells in lockstep. See `ch2_experiments` for the readings and why the fair Net Gain is small.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -26,26 +29,32 @@ from gridswarm.coordinator.thesis.ch2.experiments import (
     STEP_PU,
     VARIANTS,
     Experiment,
+    reading_of,
     table_rows,
 )
 from gridswarm.coordinator.thesis.ch2.figures import figure_2_5, figure_rows, load_profile
 from gridswarm.coordinator.thesis.ch2.trace import RecordedTrace, read_trace
-from gridswarm.coordinator.thesis.rows import Row, Step
+from gridswarm.coordinator.thesis.rows import Row, Step, check, with_runner
 
+RUNNERS = ("engine", "lockstep", "realtime")
+STATE_FIELDS = ("omega", "power", "theta", "omega_sec", "gains")  # the Trace arrays a check compares
 QUICK_DURATION = 45.0  # s: only the first load step
 FAULT = (30.0, 60.0)  # s, the link-down window of ch2_comm_fault.toml
 REALTIME_S = 4.0  # s of the real-time delayed run
 
 
 class Runner:
-    """Runs a scenario variant once (engine unless told) and keeps its trace."""
+    """Runs a scenario variant once (in ``mode`` unless told) and keeps its trace; in lockstep it remembers which
+    variants it ran, so `checks` can set each beside its engine run."""
 
-    def __init__(self, root: Path, quick: bool) -> None:
-        self.root, self.quick = root, quick
+    def __init__(self, root: Path, quick: bool, mode: str = "engine") -> None:
+        self.root, self.quick, self.mode = root, quick, mode
         self._traces: dict[tuple, RecordedTrace] = {}
         self.summaries: dict[tuple, dict] = {}
 
-    def trace(self, scenario: str, variant: str, mode: str = "engine", extra: tuple[str, ...] = ()) -> RecordedTrace:
+    def trace(self, scenario: str, variant: str, mode: str | None = None,
+              extra: tuple[str, ...] = ()) -> RecordedTrace:
+        mode = mode or self.mode
         key = (scenario, variant, mode, extra)
         if key not in self._traces:
             sets = [*VARIANTS[variant], *extra]
@@ -57,6 +66,21 @@ class Runner:
             self._traces[key] = read_trace(out / "run.mcap")
             print(f"  {scenario:12s} {variant:15s} {mode:9s} {time.perf_counter() - t0:6.1f} s", flush=True)
         return self._traces[key]
+
+    def checks(self, experiment: str, runs: list[tuple[str, str]]) -> list[Row]:
+        """One ``check`` row per (scenario, variant) run in a process mode: max |that run − engine| over ω, P, θ,
+        Ω and c on every step both have."""
+        rows = []
+        for scenario, variant in runs:
+            if self.mode == "engine":
+                continue
+            got, eng = self.trace(scenario, variant), self.trace(scenario, variant, "engine")
+            k = min(len(got.t), len(eng.t))
+            diff = max(float(np.max(np.abs(getattr(got, f)[:k] - getattr(eng, f)[:k]))) for f in STATE_FIELDS)
+            rows.append(check(experiment, f"max |{self.mode} − engine| over ω, P, θ, Ω, c: {scenario} {variant}",
+                              diff, reading_of(variant), "", f"{len(got.ids)} agent processes over Zenoh, {k} steps",
+                              runner=self.mode, expected=0 if self.mode == "lockstep" else None))
+        return rows
 
 
 def _droop(scenario: str) -> np.ndarray:
@@ -97,11 +121,12 @@ def _delta_extras(run: Runner, m: np.ndarray) -> list[Row]:
         rows.append(Row("Table 2.4 (Δ = 0.5, no floor)", "c_12 at 45 s", None, c_end, reading, "",
                         "the gains decay towards 0 (no floor)"))
     lit = run.trace("delta", "radapi/literal")
-    rows.append(Row("(2.26)", "c_12 decay rate while Ω agree, Δ = 0.5", 0.5, round(gain_decay_rate(lit, 0.0, 5.0), 5),
-                    "literal", "1/s", "fit of c_12(t) = c_12(0) e^{−rt} on 0–5 s"))
+    rows.append(check("(2.26)", "c_12 decay rate while Ω agree, Δ = 0.5", round(gain_decay_rate(lit, 0.0, 5.0), 5),
+                      "literal", "1/s", "the run's own Δ, not a thesis result; fit of c_12(t) = c_12(0) e^{−rt} on "
+                      "0–5 s", expected=0.5))
     nom = run.trace("nominal", "radapi/literal")
-    rows.append(Row("(2.26)", "c_12 decay rate while Ω agree, Δ = 0.0005", 0.0005,
-                    round(gain_decay_rate(nom, 0.0, 45.0), 6), "literal", "1/s", "fit on 0–45 s"))
+    rows.append(check("(2.26)", "c_12 decay rate while Ω agree, Δ = 0.0005", round(gain_decay_rate(nom, 0.0, 45.0), 6),
+                      "literal", "1/s", "the run's own Δ; fit on 0–45 s", expected=0.0005))
     return rows
 
 
@@ -117,7 +142,7 @@ def _cost_rows(run: Runner) -> list[Row]:
                         round(tr.messages[a] / span, 2), "both", "1/s", note))
         rows.append(Row("communication cost", f"{variant}: cyber bytes per controller", None,
                         round(tr.bytes[a] / span, 1), "both", "B/s", "msgpack envelope + body"))
-        agent = next(x for x in run.summaries[("nominal", variant, "engine", ())]["agents"] if x["id"] == a)
+        agent = next(x for x in run.summaries[("nominal", variant, run.mode, ())]["agents"] if x["id"] == a)
         rows.append(Row("communication cost", f"{variant}: messages received per controller", None,
                         round(agent["received"] / span, 2), "both", "1/s",
                         "summary.json, phys and cyber; CAPI inverters hear only phys"))
@@ -132,32 +157,34 @@ def _fault_rows(run: Runner, m: np.ndarray) -> list[Row]:
         for key, label in (("frequency_s", "metric 1"), ("consensus_s", "metric 2"), ("sharing_s", "metric 3")):
             v = got[key]
             rows.append(Row("comm fault 30–60 s", f"{label} after the links return: {variant}", None,
-                            None if v is None else round(v, 3), variant.split("/")[-1] if "/" in variant else "both",
+                            None if v is None else round(v, 3), reading_of(variant),
                             "s", "load steps down at 45 s, inside the fault; held stale Ω_j meanwhile"))
     return rows
 
 
+def _delay_rows(tr: RecordedTrace) -> list[Row]:
+    """The delay every cyber link of a real-time run measured, against the 200–300 ms it was given."""
+    return [check("Table 2.2 (measured)", f"delay {src} → {dst} (p50, real time)", round(st["delay_p50_ms"], 1),
+                  "literal", "ms", f"the configured 200–300 ms, measured: receive − publish at the receiver; p99 "
+                  f"{st['delay_p99_ms']:.0f} ms, {int(st['lost'])} lost", runner="realtime", expected="≈ 250")
+            for (channel, dst, src), st in sorted(tr.links.items()) if channel == "cyber"]
+
+
 def _distributed_rows(run: Runner) -> list[Row]:
-    rows = []
-    rt = run.trace("delay", "radapi/literal", "realtime", (f"run.duration={REALTIME_S}",))
-    for (channel, dst, src), stats in sorted(rt.links.items()):
-        if channel == "cyber":
-            rows.append(Row("Table 2.2 (measured)", f"delay {src} → {dst} (p50, real time)", 250.0,
-                            round(stats["delay_p50_ms"], 1), "both", "ms",
-                            f"receive − publish at the receiver; p99 {stats['delay_p99_ms']:.0f} ms, "
-                            f"{int(stats['lost'])} lost"))
+    rows = _delay_rows(run.trace("delay", "radapi/literal", "realtime", (f"run.duration={REALTIME_S}",)))
     duration = FAULT[1] + 5.0
     ls = run.trace("comm_fault", "radapi/fair", "lockstep", (f"run.duration={duration}",))
-    eng = run.trace("comm_fault", "radapi/fair")
+    eng = run.trace("comm_fault", "radapi/fair", "engine")
     k = len(ls.t)
     ls_dt = float(ls.t[1] - ls.t[0])
     diff = max(float(np.max(np.abs(getattr(ls, f) - getattr(eng, f)[:k]))) for f in ("omega", "omega_sec", "gains"))
-    rows.append(Row("comm fault 30–60 s (measured)", "max |lockstep − engine| over ω, Ω, c", 0.0, diff, "fair", "",
-                    "the same pure model in separate processes over Zenoh"))
+    rows.append(check("comm fault 30–60 s (measured)", "max |lockstep − engine| over ω, Ω, c", diff, "fair", "",
+                      "the same pure model in separate processes over Zenoh", runner="lockstep", expected=0))
     for (channel, dst, src), stats in sorted(ls.links.items()):
         if channel == "cyber":
-            rows.append(Row("comm fault 30–60 s (measured)", f"lost {src} → {dst}", None, int(stats["lost"]), "fair",
-                            "messages", f"the fault drops {(FAULT[1] - FAULT[0]) / ls_dt:.0f} steps' messages"))
+            rows.append(check("comm fault 30–60 s (measured)", f"lost {src} → {dst}", int(stats["lost"]), "fair",
+                              "messages", "the links' own loss count", runner="lockstep",
+                              expected=f"{(FAULT[1] - FAULT[0]) / ls_dt:.0f} (the fault's steps)"))
     return rows
 
 
@@ -178,35 +205,63 @@ def _figures(out: Path, run: Runner, m: np.ndarray, quick: bool) -> None:
         figure_rows(out / "fig_comm_fault.png", [("comm fault 30–60 s", fault, None)], m)
 
 
-def experiments(out: Path, quick: bool) -> list[Step]:
-    """One step per thesis table, then the extras, the distributed runs (not with ``quick``) and the figures; the
-    steps share one `Runner`, so a scenario variant runs once however many steps read it."""
-    run = Runner(out / "runs", quick)
-    m = _droop("nominal")
+def _table(out: Path, run: Runner, m: np.ndarray, exp: Experiment, suffix: str = "") -> list[Row]:
+    """One thesis table's cells from ``run``'s traces (metrics from each run's recording), then — in a process
+    mode — each run beside its engine twin."""
+    sources = [(exp.dapi_from or exp.scenario, "dapi"), (exp.scenario, "radapi/literal"), (exp.scenario, "radapi/fair")]
+    measured = {v: metrics(run.trace(scenario, v), m, exp.window) for scenario, v in sources}
+    (out / f"metrics_{exp.table.split()[-1]}{suffix}.json").write_text(json.dumps(measured, indent=2))
+    rows = [dataclasses.replace(r, experiment=r.experiment + suffix) for r in table_rows(exp, measured)]
+    return with_runner(rows, run.mode) + run.checks(exp.table + suffix, sources)
 
-    def table(exp: Experiment) -> list[Row]:
-        measured = {
-            v: metrics(run.trace(exp.dapi_from if (v == "dapi" and exp.dapi_from) else exp.scenario, v), m, exp.window)
-            for v in ("dapi", "radapi/literal", "radapi/fair")
-        }
-        (out / f"metrics_{exp.table.split()[-1]}.json").write_text(json.dumps(measured, indent=2))
-        return table_rows(exp, measured)
 
-    steps: list[Step] = [(exp.table, lambda exp=exp: table(exp)) for exp in EXPERIMENTS]
-    steps.append(("nominal, Δ and cost extras",
-                  lambda: _nominal_extras(run, m) + _delta_extras(run, m) + _cost_rows(run)))
+def _realtime_steps(out: Path, quick: bool, m: np.ndarray) -> list[Step]:
+    """Table 2.2 (and, without ``quick``, the communication fault) in lockstep and on the wall clock: the same
+    cells twice, so the reader sees what real delay and loss do to each."""
+    lockstep, realtime = Runner(out / "runs", quick, "lockstep"), Runner(out / "runs", quick, "realtime")
+    delay = next(exp for exp in EXPERIMENTS if exp.scenario == "delay")
+
+    steps = [Step("Table 2.2 in lockstep", lambda: _table(out, lockstep, m, delay), "lockstep"),
+             Step("Table 2.2 in real time", lambda: _table(out, realtime, m, delay, " (real time)")
+                  + _delay_rows(realtime.trace("delay", "radapi/literal")), "realtime")]
     if not quick:
-        steps.append(("communication fault, distributed runs", lambda: _fault_rows(run, m) + _distributed_rows(run)))
+        steps += [Step("communication fault in lockstep", lambda: _fault_rows(lockstep, m), "lockstep"),
+                  Step("communication fault in real time", lambda: [
+                      dataclasses.replace(r, experiment=r.experiment + " (real time)")
+                      for r in _fault_rows(realtime, m)], "realtime")]
+    return steps
+
+
+def experiments(out: Path, quick: bool, runner: str = "engine") -> list[Step]:
+    """One step per thesis table, then the extras, the distributed runs (not with ``quick``) and the figures; the
+    steps share one `Runner`, so a scenario variant runs once however many steps read it. ``runner`` realtime
+    runs `_realtime_steps` only."""
+    m = _droop("nominal")
+    if runner == "realtime":
+        return _realtime_steps(out, quick, m)
+    run = Runner(out / "runs", quick, runner)
+    steps = [Step(exp.table, lambda exp=exp: _table(out, run, m, exp), runner) for exp in EXPERIMENTS]
+
+    def extras() -> list[Row]:
+        return (_nominal_extras(run, m) + _delta_extras(run, m) + _cost_rows(run)
+                + run.checks("nominal, Δ and cost extras", [("nominal", "capi"), ("nominal", "none"),
+                                                            ("delta", "radapi/literal"), ("delta", "radapi/fair")]))
+
+    steps.append(Step("nominal, Δ and cost extras", extras, runner))
+    if not quick:
+        steps.append(Step("communication fault, distributed runs",
+                          lambda: _fault_rows(run, m) + _distributed_rows(run), runner))
+
     def figures() -> list[Row]:
         _figures(out, run, m, quick)
         return []
 
-    steps.append(("figures", figures))
+    steps.append(Step("figures", figures, runner))
     return steps
 
 
-def reproduce(out: Path, quick: bool) -> list[Row]:
+def reproduce(out: Path, quick: bool, runner: str = "engine") -> list[Row]:
     t0 = time.perf_counter()
-    rows = [r for _, step in experiments(out, quick) for r in step()]
+    rows = [r for step in experiments(out, quick, runner) for r in step.rows()]
     print(f"ch2: {len(rows)} rows in {time.perf_counter() - t0:.0f} s", flush=True)
     return rows
