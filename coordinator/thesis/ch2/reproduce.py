@@ -22,7 +22,6 @@ from gridswarm import scenarios
 from gridswarm.agents.inverter.family import params_of
 from gridswarm.agents.inverter.metrics import Window, gain_decay_rate, metrics
 from gridswarm.config.scenario import load_scenario
-from gridswarm.coordinator.launch.launcher import launch, resolve
 from gridswarm.coordinator.thesis.ch2.experiments import (
     EXPERIMENTS,
     FIRST_STEP,
@@ -34,6 +33,7 @@ from gridswarm.coordinator.thesis.ch2.experiments import (
 )
 from gridswarm.coordinator.thesis.ch2.figures import figure_2_5, figure_rows, load_profile
 from gridswarm.coordinator.thesis.ch2.trace import RecordedTrace, read_trace
+from gridswarm.coordinator.thesis.launched import launch_all
 from gridswarm.coordinator.thesis.rows import Row, Step, check, with_runner
 
 RUNNERS = ("engine", "lockstep", "realtime")
@@ -54,33 +54,45 @@ class Runner:
 
     def trace(self, scenario: str, variant: str, mode: str | None = None,
               extra: tuple[str, ...] = ()) -> RecordedTrace:
-        mode = mode or self.mode
-        key = (scenario, variant, mode, extra)
-        if key not in self._traces:
-            sets = [*VARIANTS[variant], *extra]
-            if self.quick:
-                sets.append(f"run.duration={QUICK_DURATION}")
-            out = self.root / "-".join([scenario, variant.replace("/", "-"), mode, *(e.split("=")[0] for e in extra)])
-            t0 = time.perf_counter()
-            self.summaries[key] = launch(resolve(scenarios.path(f"ch2_{scenario}"), mode, sets), out)
-            self._traces[key] = read_trace(out / "run.mcap")
-            print(f"  {scenario:12s} {variant:15s} {mode:9s} {time.perf_counter() - t0:6.1f} s", flush=True)
+        key = (scenario, variant, mode or self.mode, extra)
+        self.prefetch([key])
         return self._traces[key]
 
+    def prefetch(self, keys: list[tuple[str, str, str, tuple[str, ...]]]) -> None:
+        """Run every (scenario, variant, mode, extra overrides) not run yet — process modes several at once."""
+        todo = [k for k in dict.fromkeys(keys) if k not in self._traces]
+        for mode in dict.fromkeys(k[2] for k in todo):
+            keys_m = [k for k in todo if k[2] == mode]
+            jobs = [(f"ch2_{scenario}", [*VARIANTS[variant], *extra, *self._quick(extra)],
+                     self.root / "-".join([scenario, variant.replace("/", "-"), mode, *(e.split("=")[0] for e in extra)
+                                           ])) for scenario, variant, _, extra in keys_m]
+            t0 = time.perf_counter()
+            for key, (_, summary), (_, _, out) in zip(keys_m, launch_all(jobs, mode), jobs, strict=True):
+                self.summaries[key] = summary
+                self._traces[key] = read_trace(out / "run.mcap")
+                print(f"  {key[0]:12s} {key[1]:15s} {mode:9s}", flush=True)
+            print(f"  {len(jobs)} {mode} run(s) in {time.perf_counter() - t0:6.1f} s", flush=True)
+
+    def _quick(self, extra: tuple[str, ...]) -> list[str]:
+        chosen = any(e.startswith("run.duration=") for e in extra)
+        return [f"run.duration={QUICK_DURATION}"] if self.quick and not chosen else []
+
     def checks(self, experiment: str, runs: list[tuple[str, str]]) -> list[Row]:
-        """One ``check`` row per (scenario, variant) run in a process mode: max |that run − engine| over ω, P, θ,
-        Ω and c on every step both have."""
-        rows = []
+        """In a process mode, one ``check`` row for the experiment: max |that run − engine| over ω, P, θ, Ω and c
+        on every step both have, over every (scenario, variant) it ran; none in the engine."""
+        if self.mode == "engine":
+            return []
+        self.prefetch([(s, v, m, ()) for s, v in runs for m in (self.mode, "engine")])
+        diffs, steps = [], 0
         for scenario, variant in runs:
-            if self.mode == "engine":
-                continue
             got, eng = self.trace(scenario, variant), self.trace(scenario, variant, "engine")
             k = min(len(got.t), len(eng.t))
-            diff = max(float(np.max(np.abs(getattr(got, f)[:k] - getattr(eng, f)[:k]))) for f in STATE_FIELDS)
-            rows.append(check(experiment, f"max |{self.mode} − engine| over ω, P, θ, Ω, c: {scenario} {variant}",
-                              diff, reading_of(variant), "", f"{len(got.ids)} agent processes over Zenoh, {k} steps",
-                              runner=self.mode, expected=0 if self.mode == "lockstep" else None))
-        return rows
+            steps += k
+            diffs.append(max(float(np.max(np.abs(getattr(got, f)[:k] - getattr(eng, f)[:k]))) for f in STATE_FIELDS))
+        names = ", ".join(f"{s} {v}" for s, v in runs)
+        return [check(experiment, f"max |{self.mode} − engine| over ω, P, θ, Ω, c", max(diffs), "all", "",
+                      f"{len(runs)} runs of agent processes over Zenoh ({names}), {steps} steps in all",
+                      runner=self.mode, expected=0 if self.mode == "lockstep" else None)]
 
 
 def _droop(scenario: str) -> np.ndarray:
@@ -209,6 +221,7 @@ def _table(out: Path, run: Runner, m: np.ndarray, exp: Experiment, suffix: str =
     """One thesis table's cells from ``run``'s traces (metrics from each run's recording), then — in a process
     mode — each run beside its engine twin."""
     sources = [(exp.dapi_from or exp.scenario, "dapi"), (exp.scenario, "radapi/literal"), (exp.scenario, "radapi/fair")]
+    run.prefetch([(scenario, v, run.mode, ()) for scenario, v in sources])
     measured = {v: metrics(run.trace(scenario, v), m, exp.window) for scenario, v in sources}
     (out / f"metrics_{exp.table.split()[-1]}{suffix}.json").write_text(json.dumps(measured, indent=2))
     rows = [dataclasses.replace(r, experiment=r.experiment + suffix) for r in table_rows(exp, measured)]

@@ -1,0 +1,71 @@
+"""Runs of shipped scenarios through the real launcher, for every chapter's ``--runner``: several at once (each
+its own swarm of agent processes, its own run id and rendezvous), read back from their recordings, and set beside
+the engine's run of the same scenario."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gridswarm import scenarios
+from gridswarm.config.scenario import Scenario
+from gridswarm.coordinator.launch.launcher import launch, resolve
+from gridswarm.coordinator.record.series import read_series
+from gridswarm.family import Population, family
+from gridswarm.series import Series
+
+# Swarms at once: a small lockstep swarm spends most of its start-up waiting for discovery, so a few overlap well
+# on two cores; more would only slow each other's steps.
+PARALLEL = 3
+
+
+@dataclass(frozen=True)
+class Launched:
+    """One scenario run by the launcher in ``mode``, with its population and its recorded series."""
+
+    scenario: Scenario
+    population: Population
+    series: Series
+    out: Path
+
+
+Job = tuple[str, list[str], Path]  # (shipped scenario stem, overrides, output folder)
+
+
+def launch_all(jobs: Sequence[Job], mode: str, workers: int = PARALLEL) -> list[tuple[Scenario, dict]]:
+    """Run each job in ``mode`` through the launcher — process modes up to ``workers`` at once, the engine one
+    after the other (it is one process already) — and return each resolved scenario with its summary."""
+
+    def one(job: Job) -> tuple[Scenario, dict]:
+        name, overrides, out = job
+        scenario = resolve(scenarios.path(name), mode, overrides)  # type: ignore[arg-type]
+        return scenario, launch(scenario, out)
+
+    if mode == "engine" or len(jobs) <= 1:
+        return [one(j) for j in jobs]
+    with ThreadPoolExecutor(min(workers, len(jobs))) as pool:
+        return list(pool.map(one, jobs))
+
+
+def run_all(jobs: Sequence[Job], mode: str, workers: int = PARALLEL) -> list[Launched]:
+    """`launch_all`, each recording read back as the family's `Series`."""
+    done = []
+    for (scenario, _), (_, _, out) in zip(launch_all(jobs, mode, workers), jobs, strict=True):
+        fam = family(scenario.run.family)
+        pop = fam.population(scenario)
+        done.append(Launched(scenario, pop, read_series(out / "run.mcap", fam, pop, scenario), out))
+    return done
+
+
+def max_difference(a: Series, b: Series) -> tuple[float, int]:
+    """max |a − b| over every recorded field of every channel, on the steps both have; and that number of steps."""
+    k = min(len(a.t), len(b.t))
+    worst = 0.0
+    for channel, fields in a.values.items():
+        for name, values in fields.items():
+            worst = max(worst, float(np.max(np.abs(values[:k] - b(channel, name)[:k]))))
+    return worst, k
