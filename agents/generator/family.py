@@ -63,7 +63,8 @@ class GeneratorParams(BaseModel):
 
     system: Literal["kundur", "three_area", "two_population", "custom"] = "kundur"
     case: Literal[1, 2] = Field(1, description="Kundur case: 1 no transfer (4.19), 2 400 MW area 1 → 2 (4.20)")
-    contrarian_gain: float = Field(1.0, ge=0, description="κ across areas; 1 = literal (4.18), 2 fits the thesis")
+    contrarian_gain: float = Field(
+        1.0, ge=0, description="κ across areas; 1 = literal (4.18), 2 = a reading fitted to the thesis's Case 2")
     inertia: float | list[float] | None = Field(None, description="J_i, kg·m² (one or per machine), > 0")
     damping: float | list[float] | None = Field(None, description="α_i, dissipation (one or per machine), ≥ 0")
     k: list[list[float]] = Field(default_factory=list, description="custom: k_ij, rad/s², symmetric, zero diagonal")

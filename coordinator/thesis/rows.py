@@ -65,6 +65,16 @@ def check(experiment: str, quantity: str, ours: float | str | None, reading: str
     return Row(experiment, quantity, None, ours, reading, unit, said + note, kind="check", runner=runner)
 
 
+def beside_engine(experiment: str, mode: Runner, over: str, diff: float, unit: str, note: str) -> Row:
+    """max |``mode`` − engine| over ``over`` for an experiment's runs: in lockstep a ``check`` (it must be 0: the
+    same pure model, the same inputs); in real time an ``extra`` (what the real network did to the states)."""
+    quantity = f"max |{mode} − engine| over {over}"
+    if mode == "lockstep":
+        return check(experiment, quantity, diff, "all", unit, note, runner=mode, expected=0)
+    return Row(experiment, quantity, None, diff, "all", unit, f"real delay and loss; {note}", kind="extra",
+               runner=mode)
+
+
 class Step(NamedTuple):
     """One step of a chapter's reproduction, named as a progress bar shows it; ``runner`` is what produced the
     rows that do not name their own."""

@@ -34,7 +34,7 @@ from gridswarm.coordinator.thesis.ch2.experiments import (
 from gridswarm.coordinator.thesis.ch2.figures import figure_2_5, figure_rows, load_profile
 from gridswarm.coordinator.thesis.ch2.trace import RecordedTrace, read_trace
 from gridswarm.coordinator.thesis.launched import launch_all
-from gridswarm.coordinator.thesis.rows import Row, Step, check, with_runner
+from gridswarm.coordinator.thesis.rows import Row, Step, beside_engine, check, with_runner
 
 RUNNERS = ("engine", "lockstep", "realtime")
 STATE_FIELDS = ("omega", "power", "theta", "omega_sec", "gains")  # the Trace arrays a check compares
@@ -90,9 +90,8 @@ class Runner:
             steps += k
             diffs.append(max(float(np.max(np.abs(getattr(got, f)[:k] - getattr(eng, f)[:k]))) for f in STATE_FIELDS))
         names = ", ".join(f"{s} {v}" for s, v in runs)
-        return [check(experiment, f"max |{self.mode} − engine| over ω, P, θ, Ω, c", max(diffs), "all", "",
-                      f"{len(runs)} runs of agent processes over Zenoh ({names}), {steps} steps in all",
-                      runner=self.mode, expected=0 if self.mode == "lockstep" else None)]
+        return [beside_engine(experiment, self.mode, "ω, P, θ, Ω, c", max(diffs), "",  # type: ignore[arg-type]
+                              f"{len(runs)} runs of agent processes over Zenoh ({names}), {steps} steps in all")]
 
 
 def _droop(scenario: str) -> np.ndarray:

@@ -1,13 +1,21 @@
 """`gridswarm reproduce ch4`: every number of thesis chapter 4 beside ours, figures like 4.3–4.9, and the
 validation of the network-case importer against ANDES.
 
-Readings (docs/architecture.md §6): ``contrarian_gain`` 1 (literal 4.18) or 2; the r2 sweep's ω_1..3 either 7 rad/s
-(``homogeneous``) or Table 4.2 Case 1 (``literal``); the importer's lossy (Kuramoto–Sakaguchi) or lossless
-(thesis) coupling. ``quick`` shortens runs and sweeps (the numbers move a little; the story does not).
+Readings (docs/architecture.md §6): ``contrarian_gain`` 1 (literal 4.18) or 2 (a reading fitted to the thesis's
+Case 2); the r2 sweep's ω_1..3 either 7 rad/s (``homogeneous``) or Table 4.2 Case 1 (``literal``); the importer's
+lossy (Kuramoto–Sakaguchi) or lossless (thesis) coupling. ``quick`` shortens runs and sweeps (the numbers move a
+little; the story does not).
+
+Runners: the Kundur cases are runs of the generator family through the launcher — the engine, or (``--runner
+lockstep``) four agent processes over Zenoh, each run checked against its engine twin, or (``realtime``) on the
+wall clock beside lockstep. The three-area system, the N = 500 populations, the sweeps and the chimera call the
+agents' model functions directly (``numpy-direct``: hundreds of runs, or an O(N) mean field); the eigenvalue signs
+are closed-form; the ANDES validation runs ANDES beside our integrator.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -19,9 +27,12 @@ from gridswarm.coordinator.thesis.ch4 import bifurcation as ch4_bifurcation
 from gridswarm.coordinator.thesis.ch4 import figures as ch4_figures
 from gridswarm.coordinator.thesis.ch4 import kundur as ch4_kundur
 from gridswarm.coordinator.thesis.ch4 import systems as ch4_systems
-from gridswarm.coordinator.thesis.rows import Row, Step
+from gridswarm.coordinator.thesis.launched import max_difference
+from gridswarm.coordinator.thesis.rows import Row, Step, beside_engine, with_runner
 
+RUNNERS = ("engine", "lockstep", "realtime")
 Array = np.ndarray
+KAPPA_2 = "κ = 2 is a reading fitted to the thesis's Case 2 ((4.18) as printed is κ = 1)"
 THESIS_KUNDUR = {1: (-3.12, 0.06), 2: (-2.60, 0.05)}  # §4.1.3: inter-area, intra-area phase difference, rad
 
 
@@ -33,9 +44,10 @@ def _kundur_rows(runs: list[ch4_kundur.KundurRun]) -> list[Row]:
         eq = r.equilibrium
         if r.locked:
             note = f"equilibrium solver: {eq.delta[2]:.4f} / {eq.delta[1]:.4f} rad" if eq else "solver found none"
-            rows.append(Row(exp, "inter-area δ3 − δ1", inter_t, round(r.inter, 4), r.reading, "rad", note))
+            fitted = f"; {KAPPA_2}" if r.gain == 2.0 else ""
+            rows.append(Row(exp, "inter-area δ3 − δ1", inter_t, round(r.inter, 4), r.reading, "rad", note + fitted))
             rows.append(Row(exp, "intra-area δ2 − δ1", intra_t, round(r.intra, 4), r.reading, "rad",
-                            f"δ4 − δ3 = {r.intra2:.4f} rad"))
+                            f"δ4 − δ3 = {r.intra2:.4f} rad{fitted}"))
         else:
             why = (f"no locked state: |Σ_area1(ω_i − αΩ)| = {r.demand:.3f} > Σ inter-area |W| = {r.capacity:.3f}; "
                    f"area 2 slips at {r.slip:.2f} rad/s; equilibrium solver: "
@@ -117,7 +129,8 @@ def _bifurcation_rows(r1: ch4_bifurcation.Sweep, r2: dict[str, ch4_bifurcation.S
     signs = ch4_bifurcation.eigen_signs()
     for name, thesis in (("anti-phase (π)", "< 0"), ("in-phase (0)", "> 0"), ("incoherent (π/2)", "= 0")):
         rows.append(Row("eigenvalue signs (4.24)", f"λ at {name}", thesis, round(signs["contrarian"][name], 6),
-                        "contrarian pair σ = −1, k = 1", "1/s²", f"conformist pair: {signs['conformist'][name]:.3g}"))
+                        "contrarian pair σ = −1, k = 1", "1/s²", f"conformist pair: {signs['conformist'][name]:.3g}",
+                        runner="closed-form"))
     return rows
 
 
@@ -169,12 +182,30 @@ def _andes_table(v: dict, path: Path) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
-def reproduce(out: Path, quick: bool) -> list[Row]:
-    out.mkdir(parents=True, exist_ok=True)
+def _kundur(out: Path, quick: bool, mode: str) -> list[Row]:
+    """Figure 4.3's four runs through the launcher in ``mode`` (metrics from their recordings); in a process mode
+    each beside its engine run."""
     dur = 30.0 if quick else 60.0
-    runs = ch4_kundur.all_runs(dur)
+    got = ch4_kundur.kundur_runs(dur, mode, out / "runs")
+    runs = ch4_kundur.measured(got)
     ch4_figures.fig_4_3([r for r in runs if r.gain == 1.0], out / "fig4_3_literal.png")
     ch4_figures.fig_4_3([r for r in runs if r.gain == 2.0], out / "fig4_3_gain2.png")
+    rows = with_runner(_kundur_rows(runs), mode)  # type: ignore[arg-type]
+    if mode == "engine":
+        return rows
+    engine = ch4_kundur.kundur_runs(dur, "engine", out / "runs")
+    diffs = [max_difference(a.series, b.series) for a, b in zip(got, engine, strict=True)]
+    rows.append(beside_engine("Kundur two-area, Cases 1 and 2", mode, "δ, δ̇",  # type: ignore[arg-type]
+                              max(d for d, _ in diffs), "rad, rad/s",
+                              f"4 runs of 4 agent processes over Zenoh, {sum(k for _, k in diffs)} steps in all"))
+    if mode == "realtime":
+        lock = ch4_kundur.measured(ch4_kundur.kundur_runs(dur, "lockstep", out / "runs"))
+        rows += [dataclasses.replace(r, experiment=r.experiment + " (lockstep)")
+                 for r in with_runner(_kundur_rows(lock), "lockstep")]
+    return rows
+
+
+def _systems(out: Path, quick: bool) -> list[Row]:
     n = 500
     three = ch4_systems.three_area_run(duration=40.0 if quick else 80.0)
     pi = ch4_systems.population_run(n, 0.0, duration=20.0 if quick else 60.0)
@@ -182,6 +213,10 @@ def reproduce(out: Path, quick: bool) -> list[Row]:
     ch4_figures.fig_clusters(three, out / "fig4_4_three_area.png", "three areas (circle plot)")
     ch4_figures.fig_clusters(pi, out / "fig4_5_pi_state.png", f"π-state, N = {n}")
     ch4_figures.fig_clusters(tw, out / "fig4_6_travelling_wave.png", f"travelling wave, N = {n}")
+    return _cluster_rows(three, pi, tw, n)
+
+
+def _bifurcations(out: Path, quick: bool) -> list[Row]:
     r1 = ch4_bifurcation.r1_sweep(np.linspace(-1, 1, 11 if quick else 41), duration=60.0 if quick else 150.0)
     r2 = {reading: ch4_bifurcation.r2_sweep(np.linspace(5, 12, 15 if quick else 36), reading,
                                             duration=80.0 if quick else 150.0)
@@ -189,6 +224,10 @@ def reproduce(out: Path, quick: bool) -> list[Row]:
     chim = ch4_bifurcation.chimera(duration=400.0, dt=0.02 if quick else 0.01)
     ch4_figures.fig_4_8(r1, list(r2.values()), out / "fig4_8_bifurcation.png")
     ch4_figures.fig_4_9(chim, out / "fig4_9_chimera.png")
+    return _bifurcation_rows(r1, r2, chim)
+
+
+def _andes(out: Path, quick: bool) -> list[Row]:
     v = ch4_andes.validate(None, tf=5.0 if quick else 20.0)
     fine = None if quick else ch4_andes.validate(None, tf=20.0, tstep=1e-3)
     ch4_figures.fig_andes(v, out / "andes_validation.png")
@@ -200,9 +239,23 @@ def reproduce(out: Path, quick: bool) -> list[Row]:
         "error_event_deg": v["error_event_deg"],
         "k_ratio": v["k_ratio"], "andes_seconds": v["run"].seconds, "tf": float(v["t"][-1]),
     }, indent=2))
-    return _kundur_rows(runs) + _cluster_rows(three, pi, tw, n) + _bifurcation_rows(r1, r2, chim) + _andes_rows(v, fine)
+    return _andes_rows(v, fine)
 
 
-def experiments(out: Path, quick: bool) -> list[Step]:
-    """The chapter as one experiment: its runs feed each other's tables and figures."""
-    return [("all of ch. 4", lambda: reproduce(out, quick))]
+def experiments(out: Path, quick: bool, runner: str = "engine") -> list[Step]:
+    """Kundur's cases in the chosen runner; the rest (numpy-direct, ANDES) only beside the engine, since no
+    process runner runs them."""
+    out.mkdir(parents=True, exist_ok=True)
+    kundur = Step("Kundur two-area (Figure 4.3)", lambda: _kundur(out, quick, runner), runner)  # type: ignore[arg-type]
+    if runner != "engine":
+        return [kundur]
+    return [kundur,
+            Step("three areas and N = 500 populations (Figures 4.4–4.6)", lambda: _systems(out, quick),
+                 "numpy-direct"),
+            Step("bifurcations and chimera (Figures 4.8–4.9, (4.24))", lambda: _bifurcations(out, quick),
+                 "numpy-direct"),
+            Step("ANDES validation", lambda: _andes(out, quick), "andes")]
+
+
+def reproduce(out: Path, quick: bool, runner: str = "engine") -> list[Row]:
+    return [r for step in experiments(out, quick, runner) for r in step.rows()]
