@@ -14,8 +14,7 @@ from support import SCENARIOS
 from gridswarm.agents.tcl import delayc as dc
 from gridswarm.agents.tcl.family import FAMILY as TCL
 from gridswarm.config.scenario import load_scenario
-from gridswarm.coordinator.thesis.ch3 import averaging as ch3_averaging
-from gridswarm.coordinator.thesis.ch3 import phase as ch3_phase
+from gridswarm.coordinator.thesis.ch3 import reproduce as ch3_reproduce
 from gridswarm.coordinator.thesis.rows import Row
 
 pytestmark = pytest.mark.timeout(60)
@@ -74,14 +73,19 @@ def test_lost_signal_falls_back_to_minimum_load() -> None:
 
 
 def test_reproduce_rows_and_figures(tmp_path: Path) -> None:
-    """A slice of `gridswarm reproduce ch3 --quick`: rows are JSON-able, have a number of ours, figures exist."""
-    rows = [*ch3_phase.delayc_and_following(tmp_path, True), *ch3_averaging.hardware_analogue(),
-            *ch3_averaging.literature()]
+    """A slice of `gridswarm reproduce ch3 --quick`: rows are JSON-able with a kind and a runner each, have a
+    number of ours, figures exist."""
+    steps = {s.name: s for s in ch3_reproduce.experiments(tmp_path, True)}
+    rows = [r for name in ("§3.3 DelayC and load following", "§3.6 hardware analogue", "literature")
+            for r in steps[name].rows()]
     assert all(isinstance(r, Row) for r in rows)
-    json.dumps([r.as_dict() for r in rows])
+    dicts = [r.as_dict() for r in rows]
+    json.dumps(dicts)
+    assert {d["runner"] for d in dicts} == {"engine", "closed-form", "cited"}
+    assert {d["kind"] for d in dicts} <= {"reproduction", "check", "extra"}
     ours = {r.quantity: r.ours for r in rows if r.experiment.startswith("§3.3.5 load following")}
     assert ours["tracked peak before the step"] == pytest.approx(100.0, abs=1.0)
     assert ours["tracked peak after the step to 50 %"] == pytest.approx(50.0, abs=5.0)
-    assert all(r.ours is None for r in rows if r.reading == "literature")
+    assert all(r.ours is None and r.runner == "cited" for r in rows if r.reading == "literature")
     assert (tmp_path / "fig3_12_delayc.png").stat().st_size > 10_000
     assert (tmp_path / "fig3_13_load_following.png").stat().st_size > 10_000

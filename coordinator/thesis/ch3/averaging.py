@@ -1,5 +1,5 @@
 """Thesis ch. 3, §3.4–3.6: the distributed averaging model — N = 100 / 1000 / 10 000 (Tables 3.2/3.3), the
-reduction of grid oscillations P_red (3.17), load following with P_norm (3.16), and Table 3.4 (engine runs)."""
+reduction of grid oscillations P_red (3.17), load following with P_norm (3.16), and Table 3.4 (runs of `Runs`)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 from gridswarm.agents.tcl import metrics as cm
 from gridswarm.agents.tcl.delayc import synchronized_reference
 from gridswarm.coordinator.thesis.ch3 import figures as fig
-from gridswarm.coordinator.thesis.ch3.runs import HOUR, Run, engine
+from gridswarm.coordinator.thesis.ch3.runs import HOUR, Run, Runs
 from gridswarm.coordinator.thesis.rows import Row
 
 # Case 2 of §3.5.1 (Table 3.2, set point 24 °C); Case 1 (Table 3.3) is the scenario's own
@@ -25,28 +25,31 @@ def _steady(r: Run) -> np.ndarray:
     return r.p_agg[round(SETTLE_S / r.dt):]
 
 
-def _case(n: int, quick: bool, extra: list[str] | None = None) -> Run:
+def _case(runs: Runs, n: int, quick: bool, extra: list[str] | None = None) -> Run:
     hours = 0.5 if quick else 1.0
     base = CASE_2 if n == 10_000 else []
-    return engine("ch3_averaging", [f"tcl.n={n}", f"run.duration={hours * HOUR + SETTLE_S}", *base, *(extra or [])])
+    return runs("ch3_averaging", [f"tcl.n={n}", f"run.duration={hours * HOUR + SETTLE_S}", *base, *(extra or [])])
 
 
-def cases(out: Path, quick: bool) -> list[Row]:
+def cases(out: Path, quick: bool, runs: Runs) -> list[Row]:
     """§3.5.1 Cases 1 and 2, Figures 3.15–3.17, and the distributed-averaging row of Table 3.4."""
-    rows, runs = [], {n: _case(n, quick) for n in (100, 1000, 10_000)}
-    c1, c2 = _steady(runs[1000]), _steady(runs[10_000])
+    rows, by_n = [], {n: _case(runs, n, quick) for n in (100, 1000, 10_000)}
+    c1, c2 = _steady(by_n[1000]), _steady(by_n[10_000])
     rows += [
         Row("§3.5.1 Case 1 (Table 3.3), N = 1000", "settled P_agg", 750.4472, float(c1.mean()),
             "mean over the steady window; α_i = rank·2π/N", "kW",
-            f"N·P·mean(duty) = {runs[1000].p_mean_duty:.1f} kW for our draws"),
+            f"N·P·mean(duty) = {by_n[1000].p_mean_duty:.1f} kW for our draws"),
         Row("§3.5.1 Case 1 (Table 3.3), N = 1000", "fluctuation ±", 2.67, cm.fluctuation_percent(c1),
             "half peak-to-peak / mean, dt = 5 s", "%"),
         Row("§3.5.1 Case 2 (Table 3.2), N = 10 000", "settled P_agg", 8.4453, float(c2.mean()) / 1000,
-            "mean over the steady window", "MW", f"N·P·mean(duty) = {runs[10_000].p_mean_duty / 1000:.4f} MW"),
+            "mean over the steady window", "MW", f"N·P·mean(duty) = {by_n[10_000].p_mean_duty / 1000:.4f} MW"),
         Row("§3.5.1 Case 2 (Table 3.2), N = 10 000", "fluctuation ±", 2.5, cm.fluctuation_percent(c2),
-            "half peak-to-peak / mean, dt = 5 s", "%"),
+            "half peak-to-peak / mean, dt = 5 s", "%",
+            "the thesis's ±2.5 % is not reachable from its own model: with a common frequency and α_i = rank·2π/N "
+            f"the ripple falls as N grows (N = 1000: ±{cm.fluctuation_percent(c1):.2f} %), so 10 × the TCLs give "
+            "less, not about the same"),
     ]
-    for n, r in runs.items():
+    for n, r in by_n.items():
         p = _steady(r)
         p_ref = r.p_mean_duty
         exp = f"Table 3.4 Distributed Averaging Model (N = {n})"
@@ -55,23 +58,23 @@ def cases(out: Path, quick: bool) -> list[Row]:
                  Row(exp, "RMSE % (3.18)", 4.87, cm.rmse_percent(p_ref, p, p_ref), "P_base = P_ref", "%",
                      "§3.6 text: 4.8685 %")]
     panels = []
-    for n, r in runs.items():
+    for n, r in by_n.items():
         t = r.t_h * 60
         panels.append(("P_agg (kW)", f"N = {n}", {"P_agg": (t, r.p_agg), "N·P·mean(duty)": (t, t * 0 + r.p_mean_duty)}))
     fig.lines(out / "fig3_15_17_averaging.png", panels, "Figures 3.15–3.17: distributed averaging, α_i = rank·2π/N",
               xlabel="t (min)")
-    r = runs[10_000]
+    r = by_n[10_000]
     pick = np.random.default_rng(0).choice(r.pop.n, 100, replace=False)
     tail = slice(-round(1800 / r.dt), None)
     portrait = {"100 random TCLs": (r.temp[tail][:, pick].ravel(), r.s[tail][:, pick].ravel())}
     fig.xy(out / "fig3_18_portrait.png", portrait,
            "Figure 3.18: phase portrait, N = 10 000", "T (°C)", "s", marker=".")
-    return rows + _sparse(out, quick)
+    return rows + _sparse(out, quick, runs)
 
 
-def _sparse(out: Path, quick: bool) -> list[Row]:
+def _sparse(out: Path, quick: bool, runs: Runs) -> list[Row]:
     """§3.4 over a sparse graph (family tcl_net): the consensus takes hours, the fluctuations die out with it."""
-    r = engine("ch3_net", [f"run.duration={(2 if quick else 4) * HOUR}"])
+    r = runs("ch3_net", [f"run.duration={(2 if quick else 4) * HOUR}"])
     first, last = r.p_agg[: round(1800 / r.dt)], r.p_agg[-round(1800 / r.dt):]
     f = r.traj[:, :, 3]
     spread = f.std(axis=1) / f.mean(axis=1)
@@ -85,11 +88,11 @@ def _sparse(out: Path, quick: bool) -> list[Row]:
                 "%", "all-to-all it settles at once (rate W·N); on a sparse graph slowly")]
 
 
-def p_red(out: Path, quick: bool) -> list[Row]:
+def p_red(out: Path, quick: bool, runs: Runs) -> list[Row]:
     """§3.5.3 / Figure 3.20: peak-to-peak P_agg of the as-is population against the de-synchronized one (3.17)."""
     rows = []
     for n, thesis in ((100, 40.0), (10_000, 2.0)):
-        desync, random = _case(n, quick), _case(n, quick, RANDOM)
+        desync, random = _case(runs, n, quick), _case(runs, n, quick, RANDOM)
         a, b = cm.peak_to_peak(_steady(random)), cm.peak_to_peak(_steady(desync))
         rows.append(Row(f"§3.5.3 effects in a power grid, N = {n}", "P_red (3.17)", thesis, cm.p_red(a, b),
                         "peak-to-peak P_agg, random f and phases vs consensus + α_i = rank·2π/N", "%",
@@ -101,13 +104,13 @@ def p_red(out: Path, quick: bool) -> list[Row]:
     return rows
 
 
-def load_following(out: Path, quick: bool) -> list[Row]:
+def load_following(out: Path, quick: bool, runs: Runs) -> list[Row]:
     """§3.5.2 / Figure 3.19: random demand steps in rms through DelayC; P_norm (3.16) per step."""
     minutes = 10
     steps = 4 if quick else 8
     demands = np.round(np.random.default_rng(3).uniform(0.7, 1.0, steps), 3)
     timeline = ", ".join(f"{{t = {i * minutes * 60.0}, set = {{demand = {d}}}}}" for i, d in enumerate(demands))
-    r = engine("ch3_averaging", ["tcl.n=100", f"run.duration={steps * minutes * 60.0}", "tcl.utility.track=rms",
+    r = runs("ch3_averaging", ["tcl.n=100", f"run.duration={steps * minutes * 60.0}", "tcl.utility.track=rms",
                                  "refs.demand=1.0", f"timeline=[{timeline}]"])
     rms_max = synchronized_reference(r.power, r.pop.params["s0"], "rms")
     seg = round(minutes * 60 / r.dt)
@@ -133,13 +136,13 @@ def load_following(out: Path, quick: bool) -> list[Row]:
                 "% of sync rms", f"P_norm (3.16) ranged {min(norms):.1f}–{max(norms):.1f} %")]
 
 
-def hardware_analogue() -> list[Row]:
+def hardware_analogue(runs: Runs) -> list[Row]:
     """§3.5.4: four LEDs settle at α = π/2 and their aggregate drops — simulated with the same model."""
-    r = engine("ch3_averaging", ["tcl.n=4", "tcl.averaging.spacing=1.5707963267948966", "run.duration=3600"])
-    sync = engine("ch3_averaging", ["tcl.n=4", "tcl.averaging.spacing=0.0", "run.duration=3600"])
+    r = runs("ch3_averaging", ["tcl.n=4", "tcl.averaging.spacing=1.5707963267948966", "run.duration=3600"])
+    sync = runs("ch3_averaging", ["tcl.n=4", "tcl.averaging.spacing=0.0", "run.duration=3600"])
     return [Row("§3.5.4 hardware (4 LEDs), simulated", "peak P_agg at α = π/2 / synchronized", "minimized",
-                float(_steady(r).max() / _steady(sync).max()), "averaging model, engine", "",
-                "the LED/Arduino run itself is the hardware bridge's (simavr) job")]
+                float(_steady(r).max() / _steady(sync).max()), "averaging model, N = 4", "",
+                "the LED/Arduino run itself: Figures 3.22–3.26, the firmware in simavr")]
 
 
 def literature() -> list[Row]:
@@ -150,10 +153,5 @@ def literature() -> list[Row]:
     for ref, (rel, rmse) in cited.items():
         for quantity, value in (("relative error", rel), ("RMSE %", rmse)):
             rows.append(Row(f"Table 3.4 {ref}", quantity, value, None, "literature", "%",
-                            "a cited method's result; not a gridswarm experiment"))
+                            "a cited method's result; not a gridswarm experiment", kind="extra"))
     return rows
-
-
-def reproduce(out: Path, quick: bool) -> list[Row]:
-    return [*cases(out, quick), *p_red(out, quick), *load_following(out, quick), *hardware_analogue(),
-            *literature()]

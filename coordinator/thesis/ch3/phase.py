@@ -1,5 +1,5 @@
 """Thesis ch. 3, §3.1–3.3: the hybrid thermostat, the single-TCL phase model, the Boolean Kuramoto ensemble,
-heterogeneity, a congregation of N = 100, DelayC and load following — rows and figures (engine runs)."""
+heterogeneity, a congregation of N = 100, DelayC and load following — rows and figures (runs of `Runs`)."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ from gridswarm.agents.tcl import metrics as cm
 from gridswarm.agents.tcl import models as m
 from gridswarm.circular import order_parameter
 from gridswarm.coordinator.thesis.ch3 import figures as fig
-from gridswarm.coordinator.thesis.ch3.runs import HOUR, Run, engine
-from gridswarm.coordinator.thesis.rows import Row
+from gridswarm.coordinator.thesis.ch3.runs import HOUR, Run, Runs
+from gridswarm.coordinator.thesis.rows import Row, check
 from gridswarm.family import family
 
 PI_2 = math.pi / 2
@@ -24,30 +24,33 @@ def _rad_h(f_hz: float) -> float:
     return 2 * math.pi * HOUR * f_hz
 
 
-def hybrid_and_single(out: Path, quick: bool) -> list[Row]:
+def hybrid_and_single(out: Path, quick: bool, runs: Runs) -> list[Row]:
     """§3.1.1 / §3.3.1: Table 3.1's duty cycles and ω, the phase model (3.9) against the hybrid model (3.1)."""
     hours = 20 if quick else 60
-    rows, runs = [], {}
+    rows, by_model = [], {}
     for power in (14.0, 12.0):
         for model in ("thermostat", "kuramoto"):
-            runs[model, power] = engine("ch3_single", [f"tcl.model={model}", f"tcl.unit.power_kw={power}",
+            by_model[model, power] = runs("ch3_single", [f"tcl.model={model}", f"tcl.unit.power_kw={power}",
                                                        "run.dt=36", f"run.duration={hours * HOUR}"])
-        hyb, pha = runs["thermostat", power], runs["kuramoto", power]
+        hyb, pha = by_model["thermostat", power], by_model["kuramoto", power]
         d_h, d_p = cm.cycle_duty(hyb.s[:, 0]), cm.cycle_duty(pha.s[:, 0])
         rows.append(Row("§3.1.1 hybrid model (3.1), Table 3.1", f"duty cycle at P = {power:g} kW",
                         43.0 if power == 14 else 50.0, 100 * d_h, "T_s = 20 °C; s(t) every 36 s, over whole cycles",
                         "%", f"(3.10) cycle: {100 * hyb.pop.params['duty'][0]:.2f} %"))
         f_h, f_p = cm.dominant_frequency(hyb.s[:, 0], hyb.dt), cm.dominant_frequency(pha.s[:, 0], pha.dt)
-        rows.append(Row("§3.3.1 / Fig 3.9 single TCL", f"phase model (3.9) vs hybrid, P = {power:g} kW: duty",
-                        "matches", 100 * (d_p / d_h - 1), "ω from (3.10), s_0 from the hybrid duty", "% diff"))
-        rows.append(Row("§3.3.1 / Fig 3.9 single TCL", f"phase model vs hybrid, P = {power:g} kW: FFT peak",
-                        "matches", 100 * (f_p / f_h - 1), "dominant |FFT| of s(t), 8× zero-padded", "% diff"))
-    hyb = runs["thermostat", 14.0]
+        rows.append(check("§3.3.1 / Fig 3.9 single TCL", f"phase model (3.9) vs hybrid, P = {power:g} kW: duty",
+                          100 * (d_p / d_h - 1), "ω from (3.10), s_0 from the hybrid duty", "% diff",
+                          "equal by construction: the phase model is given the hybrid cycle's duty and ω; the "
+                          "thesis: 'matches'", expected=0))
+        rows.append(check("§3.3.1 / Fig 3.9 single TCL", f"phase model vs hybrid, P = {power:g} kW: FFT peak",
+                          100 * (f_p / f_h - 1), "dominant |FFT| of s(t), 8× zero-padded", "% diff",
+                          "equal by construction (ω from (3.10)); the thesis: 'matches'", expected=0))
+    hyb = by_model["thermostat", 14.0]
     omega = _rad_h(1 / cm.mean_period(hyb.s[:, 0], hyb.dt))
     rows.append(Row("§3.3.1 single TCL", "natural frequency ω (3.10)", 2.15, omega,
                     "measured between ON switchings of (3.1)", "rad/h",
                     "the thesis runs (3.9) at 2.15 rad/h, half of (3.10)'s 4.31 for Table 3.1; ours uses (3.10)"))
-    pha = runs["kuramoto", 14.0]
+    pha = by_model["kuramoto", 14.0]
     window = slice(0, round(6 * HOUR / hyb.dt))
     t = hyb.t_h[window]
     fig.lines(out / "fig3_01_06_single_tcl.png", [
@@ -75,19 +78,19 @@ def _classify(r1: float, r2: float) -> str:
     return "other"
 
 
-def _ensemble(power: float, seed: int, hours: float, extra: list[str] | None = None) -> Run:
-    return engine("ch3_ensemble", [f"tcl.unit.power_kw={power}", f"run.seed={seed}",
+def _ensemble(runs: Runs, power: float, seed: int, hours: float, extra: list[str] | None = None) -> Run:
+    return runs("ch3_ensemble", [f"tcl.unit.power_kw={power}", f"run.seed={seed}",
                                    f"run.duration={hours * HOUR}", *(extra or [])])
 
 
-def ensemble_n4(out: Path, quick: bool) -> list[Row]:
+def ensemble_n4(out: Path, quick: bool, runs: Runs) -> list[Row]:
     """§3.3.2: N = 4, α = π/2, 50 % and 43 % duty; what the phases do, over several random starts."""
     rows = []
     seeds, hours = (range(2), 12) if quick else (range(8), 48)
     for power, duty, sec, omega_thesis in ((12.0, 50, "§3.3.2.1", 0.27), (14.0, 43, "§3.3.2.2", 0.55)):
         kinds, r2s, peaks, ratios = [], [], [], []
         for seed in seeds:
-            r = _ensemble(power, seed, hours)
+            r = _ensemble(runs, power, seed, hours)
             tail = r.tail(6)
             r1 = float(order_parameter(r.phase[tail]).mean())
             r2 = float(order_parameter(r.phase[tail], 2).mean())
@@ -108,24 +111,24 @@ def ensemble_n4(out: Path, quick: bool) -> list[Row]:
             Row(exp, "switching frequency ω_FFT / ω", 1.0, float(np.mean(ratios)), "K = 0.267 rad/h", "",
                 "the positive coupling speeds every TCL up (the thesis's §3.3.6 complaint)"),
         ]
-        r = _ensemble(power, 0, hours, [f"tcl.unit.omega_rad_h={omega_thesis}"])
+        r = _ensemble(runs, power, 0, hours, [f"tcl.unit.omega_rad_h={omega_thesis}"])
         rows.append(Row(exp, "thesis ω_i (rad/h) → our ω_FFT", omega_thesis,
                         _rad_h(cm.dominant_frequency(r.s[r.tail(12), 0], r.dt)), "ω_i as printed, K = 0.267 rad/h",
                         "rad/h", f"the hybrid TCL of Table 3.1 switches at {_hyb_omega(power):.2f} rad/h"))
-    return rows + _coupling_sweep(quick)
+    return rows + _coupling_sweep(quick, runs)
 
 
 def _hyb_omega(power: float) -> float:
     return float(m.natural_frequency(20.0, 2.0 * power, 32.0, 19.75, 20.25))
 
 
-def _coupling_sweep(quick: bool) -> list[Row]:
+def _coupling_sweep(quick: bool, runs: Runs) -> list[Row]:
     """The independent check: N = 4, α = π/2 drifts towards two anti-phase pairs as K grows (fine step)."""
     rows = []
     seeds, hours = (range(1), 6) if quick else (range(2), 36)
     for k in (0.267, 1.0, 2.67):
         r2 = [float(order_parameter(r.phase[r.tail(3)], 2).mean())
-              for r in (_ensemble(14.0, s, hours, [f"tcl.kuramoto.coupling={k}", "run.dt=3.6"]) for s in seeds)]
+              for r in (_ensemble(runs, 14.0, s, hours, [f"tcl.kuramoto.coupling={k}", "run.dt=3.6"]) for s in seeds)]
         rows.append(Row("§3.3.2 N = 4, α = π/2 (independent check)", f"R2 at K = {k:g} rad/h", None,
                         float(np.mean(r2)), f"dt = 3.6 s, {hours} h, {len(seeds)} start(s)", "",
                         "R2 → 1 is two anti-phase pairs, 0 the 2π/N splay; the thesis reports the splay"))
@@ -146,10 +149,10 @@ def _ensemble_figures(out: Path, r: Run, duty: int) -> None:
     ], f"Figure 3.{7 if duty == 50 else 8}: N = 4, {duty} % duty, α = π/2")
 
 
-def heterogeneous(out: Path, quick: bool) -> list[Row]:
+def heterogeneous(out: Path, quick: bool, runs: Runs) -> list[Row]:
     """§3.3.3 / Fig 3.10: ±5 % natural frequencies — do the switching frequencies become one?"""
     hours = 24 if quick else 48
-    r = _ensemble(12.0, 1, hours, ["tcl.unit.freq_spread=0.05"])
+    r = _ensemble(runs, 12.0, 1, hours, ["tcl.unit.freq_spread=0.05"])
     first, last = slice(0, round(12 * HOUR / r.dt)), r.tail(12)
     f0 = np.array([1 / cm.mean_period(r.s[first, i], r.dt) for i in range(4)])
     f1 = np.array([1 / cm.mean_period(r.s[last, i], r.dt) for i in range(4)])
@@ -162,13 +165,13 @@ def heterogeneous(out: Path, quick: bool) -> list[Row]:
                 "becomes homogeneous", spread(f1), f"last 12 h of {hours} h; first 12 h: {spread(f0):.2f} %", "%")]
 
 
-def population(out: Path, quick: bool) -> list[Row]:
+def population(out: Path, quick: bool, runs: Runs) -> list[Row]:
     """§3.3.4 / Fig 3.11 / Fig 3.27 / Table 3.4: N = 100 from a synchronized start."""
     hours = 16 if quick else 48  # from synchronized, α = 2π/N needs ~12 h to spread the phases
     dur = f"run.duration={hours * HOUR}"
-    lag = engine("ch3_population", [dur])
-    splay = engine("ch3_population", [dur, f"tcl.kuramoto.alpha={2 * math.pi / 100}"])
-    homog = engine("ch3_population", [dur, f"tcl.kuramoto.alpha={2 * math.pi / 100}", "tcl.unit.freq_spread=0"])
+    lag = runs("ch3_population", [dur])
+    splay = runs("ch3_population", [dur, f"tcl.kuramoto.alpha={2 * math.pi / 100}"])
+    homog = runs("ch3_population", [dur, f"tcl.kuramoto.alpha={2 * math.pi / 100}", "tcl.unit.freq_spread=0"])
     tail = lag.tail(hours / 4)
     rows = [
         Row("§3.3.4 N = 100, α = π/2", "steady peak P_agg", 700.0, float(lag.p_agg[tail].max()),
@@ -185,7 +188,7 @@ def population(out: Path, quick: bool) -> list[Row]:
         if rmse_thesis is not None:
             rows.append(Row(exp, "RMSE % (3.18)", rmse_thesis, cm.rmse_percent(p_ref, r.p_agg[tail], p_ref),
                             f"P_base = P_ref = N·P·mean(duty), last {hours / 4:g} h", "%"))
-    rows += _frequency_rise(quick)
+    rows += _frequency_rise(quick, runs)
     step = max(1, len(lag.t_h) // 4000)
     fig.lines(out / "fig3_11_population.png", [("P_agg (kW)", "N = 100, ±5 % ω, synchronized start", {
         "α = π/2": (lag.t_h[::step], lag.p_agg[::step]), "α = 2π/N": (splay.t_h[::step], splay.p_agg[::step])})],
@@ -197,21 +200,24 @@ def population(out: Path, quick: bool) -> list[Row]:
     return rows
 
 
-def _frequency_rise(quick: bool) -> list[Row]:
+def _frequency_rise(quick: bool, runs: Runs) -> list[Row]:
     """§3.3.6: the coupling lifts the switching frequency as N grows; (3.11) then asks for ω_i = ω_FFT − K⟨Σ|·|⟩."""
     rows = []
     omega = _hyb_omega(14.0)
     for n, thesis in ((4, None), (16, 8.81), (100, 62.18)):
-        r = engine("ch3_population", [f"tcl.n={n}", "tcl.initial=random", f"run.duration={(3 if quick else 12) * HOUR}",
+        r = runs("ch3_population", [f"tcl.n={n}", "tcl.initial=random", f"run.duration={(3 if quick else 12) * HOUR}",
                                       "tcl.unit.freq_spread=0"])
         lift = _rad_h(cm.dominant_frequency(r.s[r.tail(4), 0], r.dt)) - omega  # K⟨Σ|·|⟩ measured
         rows.append(Row("§3.3.6 shortcomings", f"ω_i for ω_FFT = {omega:.2f} rad/h at N = {n}, by (3.11)", thesis,
                         omega - lift, "K = 0.267 rad/h per neighbour; K⟨Σ|·|⟩ measured at ω_i = ω", "rad/h",
-                        f"coupling adds {lift:.2f} rad/h; thesis values are in its own units (Hz, ω_FFT = 0.298)"))
+                        f"coupling adds {lift:.2f} rad/h. Not only units (the thesis's are Hz, ω_FFT = 0.298): its "
+                        "values rise with N, while (3.11) with K > 0 must lower ω_i as N grows"
+                        + ("; ω_i < 0: no TCL's own cycle could give this ω_FFT — the coupling alone outruns it"
+                           if omega - lift < 0 else "")))
     return rows
 
 
-def delayc_and_following(out: Path, quick: bool) -> list[Row]:
+def delayc_and_following(out: Path, quick: bool, runs: Runs) -> list[Row]:
     """§3.3.5: the pair map of Figure 3.12 and the 100 % → 50 % step of Figure 3.13 (Kuramoto, N = 4)."""
     alphas = np.arange(0.0, math.pi + 1e-9, 0.01)
     maps = {f"{t} {label}": dc.pair_map(0.43, alphas, t, ratio)
@@ -219,13 +225,13 @@ def delayc_and_following(out: Path, quick: bool) -> list[Row]:
     rms = maps["rms homogeneous"]
     rows = [Row("§3.3.5 DelayC (Fig 3.12)", "pair rms at α = π, fraction of α = 0", None, float(rms[-1]),
                 "duty 43 %, α in 0.01 rad steps", "", "rms can fall only to 1/√2 of the synchronized pair; "
-                "the peak falls to 1/2 — so 100 % → 50 % is followed in peak"),
+                "the peak falls to 1/2 — so 100 % → 50 % is followed in peak", runner="closed-form"),
             Row("§3.3.5 DelayC (Fig 3.12)", "α where the pair's rms stops falling", None,
                 float(alphas[np.argmax(rms <= rms.min() + 1e-9)]),
-                "duty 43 %", "rad", "= 2π·d: the ON intervals no longer overlap")]
+                "duty 43 %", "rad", "= 2π·d: the ON intervals no longer overlap", runner="closed-form")]
     hours = 48  # the ±5 % ensemble needs ~8 h to leave synchrony after the step
     half = hours / 2 * HOUR
-    r = _ensemble(14.0, 0, hours, ["refs.demand=1.0", "tcl.initial=synchronized", "tcl.initial_spread=0.1",
+    r = _ensemble(runs, 14.0, 0, hours, ["refs.demand=1.0", "tcl.initial=synchronized", "tcl.initial_spread=0.1",
                                    "tcl.unit.freq_spread=0.05",
                                    f'timeline=[{{t = {half}, name = "demand 50 %", set = {{demand = 0.5}}}}]'])
     fam = family("tcl")
@@ -255,8 +261,3 @@ def delayc_and_following(out: Path, quick: bool) -> list[Row]:
         ("P_agg (kW)", "aggregate power", {"P_agg": (r.t_h[::step], r.p_agg[::step])}),
     ], "Figure 3.13: load following 100 % → 50 %, Boolean Kuramoto, N = 4, ±5 % ω")
     return rows
-
-
-def reproduce(out: Path, quick: bool) -> list[Row]:
-    return [*hybrid_and_single(out, quick), *ensemble_n4(out, quick), *heterogeneous(out, quick),
-            *population(out, quick), *delayc_and_following(out, quick)]

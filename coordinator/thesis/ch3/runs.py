@@ -1,19 +1,27 @@
-"""Engine runs of the shipped ch. 3 scenarios, with the arrays the reproduction reads off them."""
+"""Runs of the shipped ch. 3 scenarios, with the arrays the reproduction reads off them: in process by the engine,
+or through the launcher as agent processes over Zenoh (`Runs`), read back from the recording and checked against
+the engine's run of the same scenario."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from gridswarm import scenarios
 from gridswarm.agents.tcl.metrics import aggregate
-from gridswarm.agents.tcl.params import PHASE, S, T
+from gridswarm.agents.tcl.params import PHASE, F, S, T
 from gridswarm.config.scenario import Scenario, load_scenario
 from gridswarm.coordinator.launch.engine import simulate
+from gridswarm.coordinator.thesis.launched import run_all
+from gridswarm.coordinator.thesis.rows import Row, beside_engine
 from gridswarm.family import Population
 
 HOUR = 3600.0
+PUBLISHED = {"T": T, "s": S, "phase": PHASE, "f": F}  # state column of each field a TCL publishes
+PROCESSES = 8  # a population larger than this runs in this many shard hosts, batched
 
 
 @dataclass(frozen=True)
@@ -65,3 +73,44 @@ def engine(name: str, overrides: list[str] | None = None) -> Run:
     sc = load_scenario(scenarios.path(name), overrides)
     pop, traj = simulate(sc)
     return Run(sc, pop, traj)
+
+
+def _process_plan(n: int) -> list[str]:
+    """Launch overrides for a population of ``n``: one process per TCL up to `PROCESSES`, shard hosts beyond."""
+    return [] if n <= PROCESSES else [f"launch.agents_per_process={math.ceil(n / PROCESSES)}", "launch.batch=true"]
+
+
+@dataclass
+class Runs:
+    """Runs the experiments ask for, in ``mode``: ``engine`` in process; ``lockstep`` through the launcher (the
+    returned `Run` is built from the recording), each also run by the engine so `check_rows` can say how far apart
+    they are (they must not be)."""
+
+    mode: str
+    root: Path
+    diffs: list[tuple[str, float, int]] = field(default_factory=list)  # (scenario, max |Δ|, steps) since the last
+    _count: int = 0
+
+    def __call__(self, name: str, overrides: list[str] | None = None) -> Run:
+        eng = engine(name, overrides)
+        if self.mode == "engine":
+            return eng
+        self._count += 1
+        out = self.root / f"{self._count:03d}-{name}-{self.mode}"
+        (got,) = run_all([(name, [*(overrides or []), *_process_plan(eng.pop.n)], out)], self.mode)
+        traj = np.full_like(eng.traj[: len(got.series.t)], np.nan)
+        for f, col in PUBLISHED.items():
+            traj[:, :, col] = got.series("state", f)
+        k = min(len(traj), len(eng.traj))
+        diff = max(float(np.max(np.abs(traj[:k, :, col] - eng.traj[:k, :, col]))) for col in PUBLISHED.values())
+        self.diffs.append((name, diff, k))
+        return Run(got.scenario, got.population, traj)
+
+    def check_rows(self, experiment: str) -> list[Row]:
+        """The experiment's runs beside their engine twins (none in the engine); forgets them."""
+        diffs, self.diffs = self.diffs, []
+        if self.mode == "engine" or not diffs:
+            return []
+        return [beside_engine(experiment, self.mode, "T, s, φ, f", max(d for _, d, _ in diffs), "",  # type: ignore[arg-type]
+                              f"{len(diffs)} run(s) of agent processes over Zenoh, {sum(k for *_, k in diffs)} steps "
+                              "in all")]
