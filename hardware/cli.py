@@ -69,3 +69,20 @@ def arduino(
 
 def register(app: typer.Typer) -> None:
     app.add_typer(bridge_app, name="bridge")
+
+    @app.command("hardware-figures")
+    def hardware_figures(
+        out: Annotated[Path, typer.Option("--out", "-o", help="folder for the figures, the pin trace and "
+                                                              "hardware.json")] = Path("gridswarm-hardware"),
+    ) -> None:
+        """The thesis's LED run (Figures 3.24–3.26) from the firmware in simavr: figures and the numbers.
+
+        \b
+        Example:
+          gridswarm hardware-figures --out repro-ch3
+        """
+        from gridswarm.hardware.figures import led_run
+
+        result = led_run(out)
+        (out / "hardware.json").write_text(json.dumps(result, indent=2))
+        typer.echo(json.dumps(result["phases"]))

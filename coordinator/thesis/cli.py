@@ -74,6 +74,33 @@ def register(app: typer.Typer) -> None:
         print_rows(chapter, rows)
         typer.echo(f"{len(rows)} rows → {out / (chapter + '.json')}")
 
+    @app.command("reproduce-summary")
+    def reproduce_summary(
+        folder: Annotated[Path, typer.Argument(help="folder holding ch2.json, ch3.json, ch4.json")] = Path(
+            "docs/thesis"),
+        readme: Annotated[Path, typer.Option(help="README whose generated block to rewrite")] = Path("README.md"),
+        check: Annotated[bool, typer.Option(help="only say whether the README's block is up to date")] = False,
+    ) -> None:
+        """Count, per chapter, which thesis numbers reproduce under which reading (from the JSON) into the README.
+
+        \b
+        Example:
+          gridswarm reproduce ch2 --out docs/thesis && gridswarm reproduce-summary docs/thesis
+        """
+        from gridswarm.coordinator.thesis.summary import replace_section, section
+
+        if not readme.is_file():
+            raise UsageError(f"--readme {readme}: no such file")
+        text = readme.read_text()
+        new = replace_section(text, section(folder))
+        if check:
+            if new != text:
+                raise UsageError(f"{readme}: its thesis summary differs from {folder}/*.json (run without --check)")
+            typer.echo(f"{readme}: up to date with {folder}/*.json")
+            return
+        readme.write_text(new)
+        typer.echo(f"{readme}: thesis summary from {folder}/*.json")
+
     @attack_app.command()
     def ch2(
         out: Annotated[Path, typer.Option("--out", "-o", help="folder for every run and attack_ch2.json/.md")] = Path(

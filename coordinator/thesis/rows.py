@@ -8,7 +8,7 @@ Every row says what it is (``kind``) and what produced it (``runner``), in the p
 - ``runner``: ``engine`` (all agents in one process), ``lockstep`` / ``realtime`` (agent processes over Zenoh,
   through the launcher, metrics from the recording), ``numpy-direct`` (the agents' model functions called
   without a runner: sweeps and mean-field populations), ``closed-form`` (no simulation), ``andes`` (ANDES
-  beside ours) or ``cited`` (another paper's number; nothing ran).
+  beside ours), ``simavr`` (the Arduino firmware in simavr) or ``cited`` (another paper's number; nothing ran).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from rich.console import Console
 from rich.table import Table
 
 Kind = Literal["reproduction", "check", "extra"]
-Runner = Literal["engine", "lockstep", "realtime", "numpy-direct", "closed-form", "andes", "cited"]
+Runner = Literal["engine", "lockstep", "realtime", "numpy-direct", "closed-form", "andes", "simavr", "cited"]
 KINDS, RUNNERS = get_args(Kind), get_args(Runner)
 
 

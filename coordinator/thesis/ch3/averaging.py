@@ -73,19 +73,38 @@ def cases(out: Path, quick: bool, runs: Runs) -> list[Row]:
 
 
 def _sparse(out: Path, quick: bool, runs: Runs) -> list[Row]:
-    """§3.4 over a sparse graph (family tcl_net): the consensus takes hours, the fluctuations die out with it."""
+    """§3.4 over a sparse graph (family tcl_net): the consensus takes hours, the fluctuations die out with it —
+    and the FFT of the switching signals (Figure 3.14) narrows from many peaks to one."""
     r = runs("ch3_net", [f"run.duration={(2 if quick else 4) * HOUR}"])
     first, last = r.p_agg[: round(1800 / r.dt)], r.p_agg[-round(1800 / r.dt):]
     f = r.traj[:, :, 3]
     spread = f.std(axis=1) / f.mean(axis=1)
-    fig.lines(out / "fig3_14_16_sparse.png", [
+    fig.lines(out / "fig3_16_sparse.png", [
         ("P_agg (kW)", "N = 100, ring lattice of degree 4, W = 0.06", {"P_agg": (r.t_h, r.p_agg)}),
         ("std f / mean f", "frequency consensus (3.14)", {"spread": (r.t_h, spread)}),
-    ], "Figures 3.14 / 3.16 analogue: consensus over a sparse graph")
-    return [Row("§3.4 sparse graph (tcl_net, lattice k = 4), N = 100", "fluctuation ±, first 30 min → last 30 min",
-                "dampens over time", cm.fluctuation_percent(last),
+    ], "Figure 3.16 analogue: consensus over a sparse graph")
+    hour = round(HOUR / r.dt)
+    spectra = {}
+    for label, window in (("first hour", slice(0, hour)), ("last hour", slice(-hour, None))):
+        per_tcl = [cm.spectrum(r.s[window, i], r.dt) for i in range(r.pop.n)]
+        spectra[label] = (per_tcl[0][0] * HOUR, np.mean([mag for _, mag in per_tcl], axis=0))
+    fig.spectra(out / "fig3_14_fft.png", spectra, "Figure 3.14 analogue (thesis: FFT of switching signal at t = 0 h "
+                "and 15 h)\nmean |FFT| of s_i(t) over 100 TCLs on a sparse graph", fmax=3 * float(f[0].mean()) * HOUR)
+    exp = "§3.4 sparse graph (tcl_net, lattice k = 4), N = 100"
+    return [Row(exp, "fluctuation ±, first 30 min → last 30 min", "dampens over time", cm.fluctuation_percent(last),
                 f"first 30 min: {cm.fluctuation_percent(first):.1f} %",
-                "%", "all-to-all it settles at once (rate W·N); on a sparse graph slowly")]
+                "%", "all-to-all it settles at once (rate W·N); on a sparse graph slowly"),
+            Row(exp, "spread of the switching frequencies f_i, t = 0 → end (Figure 3.14)",
+                "one frequency (their mean)", 100 * float(spread[-1]), "std / mean of the TCLs' f_i (3.14)", "%",
+                f"t = 0: {100 * spread[0]:.2f} %, 1 % after {_first_below(r.t_h, spread, 0.01) * 60:.1f} min; an "
+                "hour's FFT (fig3_14_fft.png) cannot resolve what is left, so its two spectra look alike. The "
+                "thesis's 0 h / 15 h is all-to-all, where our consensus takes < 1 s: this is the sparse-graph "
+                "analogue")]
+
+
+def _first_below(t: np.ndarray, x: np.ndarray, level: float) -> float:
+    below = np.flatnonzero(x < level)
+    return float(t[below[0]]) if below.size else float("nan")
 
 
 def p_red(out: Path, quick: bool, runs: Runs) -> list[Row]:
@@ -97,11 +116,28 @@ def p_red(out: Path, quick: bool, runs: Runs) -> list[Row]:
         rows.append(Row(f"§3.5.3 effects in a power grid, N = {n}", "P_red (3.17)", thesis, cm.p_red(a, b),
                         "peak-to-peak P_agg, random f and phases vs consensus + α_i = rank·2π/N", "%",
                         f"random {a:.1f} kW, de-synchronized {b:.1f} kW peak-to-peak"))
-        if n == 100:
-            fig.lines(out / "fig3_20_p_red.png", [("P_agg (kW)", "N = 100", {
-                "random": (random.t_h * 60, random.p_agg), "de-synchronized": (desync.t_h * 60, desync.p_agg)})],
-                "Figure 3.20: grid oscillations with and without the protocol", xlabel="t (min)")
+        _p_red_figure(out, n, random, desync)
     return rows
+
+
+def _rolling_ptp(x: np.ndarray, window: int) -> np.ndarray:
+    view = np.lib.stride_tricks.sliding_window_view(x, window)
+    return view.max(axis=1) - view.min(axis=1)
+
+
+def _p_red_figure(out: Path, n: int, random: Run, desync: Run) -> None:
+    """Figures 3.20 (N = 100) and 3.21 (N = 10 000): (a) P_agg with and without the protocol, (b) P_red (3.17) of
+    the peak-to-peak over a sliding 10 min window, from the end of the settling time on."""
+    k0, window = round(SETTLE_S / random.dt), round(600 / random.dt)
+    ptp_r, ptp_d = _rolling_ptp(random.p_agg[k0:], window), _rolling_ptp(desync.p_agg[k0:], window)
+    t_end = (random.t_h[k0 + window - 1:] * 60)[: len(ptp_r)]
+    number, words = ((20, "(a) P_agg for random and de-synchronized state, (b) P_red (%) vs time")
+                     if n == 100 else (21, "calculation of P_red (%) for N = 10000 TCLs"))
+    fig.lines(out / f"fig3_{number}_p_red.png", [
+        ("P_agg (kW)", f"N = {n}", {"random": (random.t_h * 60, random.p_agg),
+                                    "de-synchronized": (desync.t_h * 60, desync.p_agg)}),
+        ("P_red (%)", "(3.17) of the peak-to-peak over the last 10 min", {"P_red": (t_end, cm.p_red(ptp_r, ptp_d))}),
+    ], f"Figure 3.{number} (thesis: {words})", xlabel="t (min)")
 
 
 def load_following(out: Path, quick: bool, runs: Runs) -> list[Row]:

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from gridswarm.coordinator.thesis.ch3 import averaging as ch3_averaging
 from gridswarm.coordinator.thesis.ch3 import phase as ch3_phase
+from gridswarm.coordinator.thesis.ch3.hardware import simavr_rows
 from gridswarm.coordinator.thesis.ch3.runs import Runs
 from gridswarm.coordinator.thesis.rows import Row, Step
 
@@ -42,6 +43,7 @@ def experiments(out: Path, quick: bool, runner: str = "engine") -> list[Step]:
             step("§3.5 P_red", lambda: a.p_red(out, quick, runs)),
             step("§3.5 load following by averaging", lambda: a.load_following(out, quick, runs)),
             step("§3.6 hardware analogue", lambda: a.hardware_analogue(runs)),
+            Step("§3.5.4 hardware: the firmware in simavr", lambda: simavr_rows(out), "simavr"),
             Step("literature", a.literature, "cited")]
 
 
