@@ -43,7 +43,7 @@ def test_ch2_table_2_1_in_lockstep_equals_the_engine(tmp_path: Path) -> None:
 
 
 def test_ch3_hardware_analogue_in_lockstep_equals_the_engine(tmp_path: Path) -> None:
-    rows = _lockstep(tmp_path, "ch3", "hardware")
+    rows = _lockstep(tmp_path, "ch3", "hardware analogue")
     assert next(r for r in rows if r["kind"] == "reproduction")["ours"] == pytest.approx(0.5, abs=0.01)
 
 
