@@ -41,7 +41,7 @@ def register(app: typer.Typer) -> None:
                  "agent processes over Zenoh, metrics from the recording, plus max |lockstep − engine| per "
                  "experiment; realtime: the delay and fault experiments on the wall clock beside lockstep")] = None,
         only: Annotated[list[str] | None, typer.Option(
-            "--only", metavar="TEXT", help="run only the steps whose name contains TEXT (repeatable)")] = None,
+            "--only", metavar="TEXT", help="only the steps whose name contains TEXT (any case; repeatable)")] = None,
     ) -> None:
         """Run every experiment of a thesis chapter; print the thesis's numbers beside ours.
 
@@ -61,7 +61,7 @@ def register(app: typer.Typer) -> None:
         writable_dir(out, "--out")
         steps: list[Step] = module.experiments(out, quick, chosen)
         if only:
-            steps = [s for s in steps if any(text in s.name for text in only)]
+            steps = [s for s in steps if any(text.casefold() in s.name.casefold() for text in only)]
             if not steps:
                 names = "; ".join(s.name for s in module.experiments(out, quick, chosen))
                 raise UsageError(f"--only {' / '.join(only)} matches no step of {chapter}: {names}")
