@@ -284,14 +284,16 @@ def _without_reports(summary: dict[str, Any], swarm: Swarm) -> None:
 
 def coordinator_abort(name: str, code: int | None, out: Path, run_id: str) -> RunAborted | None:
     """The coordinator aborted the run — it exited badly, an agent stopped for its abort (`CoordinatorAborted`'s
-    exit code), or the recorder failed (it tells the coordinator why, which aborts with that reason): the error
-    is the coordinator's reason from its summary, one line — else None."""
+    exit code), or the recorder failed and told the coordinator why (a killed one did not: its exit is the
+    error): the error is the coordinator's reason from its summary, one line — else None."""
     if name not in ("coordinator", "recorder") and code != CoordinatorAborted.exit_code:
         return None
     where = find(out / "summary.json", run_id)
     with contextlib.suppress(OSError, ValueError):
         if where is not None and (reason := json.loads(where.read_text()).get("reason")):
-            return RunAborted(f"{reason.removeprefix('run aborted: ')} (summary: {where})")
+            reason = reason.removeprefix("run aborted: ")
+            if name != "recorder" or reason.startswith("recorder failed:"):
+                return RunAborted(f"{reason} (summary: {where})")
     return None
 
 
