@@ -37,15 +37,16 @@ Job = tuple[str, list[str], Path]  # (shipped scenario stem, overrides, output f
 
 
 def launch_all(jobs: Sequence[Job], mode: str, workers: int = PARALLEL) -> list[tuple[Scenario, dict]]:
-    """Run each job in ``mode`` through the launcher — process modes up to ``workers`` at once, the engine one
-    after the other (it is one process already) — and return each resolved scenario with its summary."""
+    """Run each job in ``mode`` through the launcher — lockstep up to ``workers`` at once; the engine (one process
+    already) and real time (whose swarms would steal each other's deadlines) one after the other — and return each
+    resolved scenario with its summary."""
 
     def one(job: Job) -> tuple[Scenario, dict]:
         name, overrides, out = job
         scenario = resolve(scenarios.path(name), mode, overrides)  # type: ignore[arg-type]
         return scenario, launch(scenario, out)
 
-    if mode == "engine" or len(jobs) <= 1:
+    if mode != "lockstep" or len(jobs) <= 1:
         return [one(j) for j in jobs]
     with ThreadPoolExecutor(min(workers, len(jobs))) as pool:
         return list(pool.map(one, jobs))

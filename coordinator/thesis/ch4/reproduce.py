@@ -49,9 +49,14 @@ def _kundur_rows(runs: list[ch4_kundur.KundurRun]) -> list[Row]:
             rows.append(Row(exp, "intra-area δ2 − δ1", intra_t, round(r.intra, 4), r.reading, "rad",
                             f"δ4 − δ3 = {r.intra2:.4f} rad{fitted}"))
         else:
-            why = (f"no locked state: |Σ_area1(ω_i − αΩ)| = {r.demand:.3f} > Σ inter-area |W| = {r.capacity:.3f}; "
-                   f"area 2 slips at {r.slip:.2f} rad/s; equilibrium solver: "
-                   f"{'none found' if eq is None else 'found one (?)'}")
+            if r.demand > r.capacity:
+                why = (f"no locked state: |Σ_area1(ω_i − αΩ)| = {r.demand:.3f} > Σ inter-area |W| = "
+                       f"{r.capacity:.3f}; area 2 slips at {r.slip:.2f} rad/s; equilibrium solver: "
+                       f"{'none found' if eq is None else 'found one (?)'}")
+            else:  # a lock exists, this run did not reach it (in real time: the neighbour values the network gave)
+                why = (f"not locked by the end: area 2 still slips at {r.slip:.3f} rad/s although a locked state "
+                       f"exists (demand {r.demand:.3f} ≤ capacity {r.capacity:.3f}"
+                       + (f", solver: {eq.delta[2]:.4f} rad)" if eq is not None else ")"))
             rows.append(Row(exp, "inter-area δ3 − δ1", inter_t, None, r.reading, "rad", why))
             rows.append(Row(exp, "intra-area δ2 − δ1", intra_t, None, r.reading, "rad",
                             f"areas drift apart; time-mean δ2 − δ1 = {r.intra:.4f} rad"))
