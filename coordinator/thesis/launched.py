@@ -13,6 +13,7 @@ import numpy as np
 
 from gridswarm import scenarios
 from gridswarm.config.scenario import Scenario
+from gridswarm.coordinator.launch.engine import simulate
 from gridswarm.coordinator.launch.launcher import launch, resolve
 from gridswarm.coordinator.record.series import read_series
 from gridswarm.family import Population, family
@@ -62,11 +63,15 @@ def run_all(jobs: Sequence[Job], mode: str, workers: int = PARALLEL) -> list[Lau
     return done
 
 
-def max_difference(a: Series, b: Series) -> tuple[float, int]:
-    """max |a − b| over every recorded field of every channel, on the steps both have; and that number of steps."""
-    k = min(len(a.t), len(b.t))
+def engine_difference(run: Launched) -> tuple[float, int]:
+    """max |recorded − engine| over every field the run recorded, the engine running the same resolved scenario in
+    process; and the number of steps compared."""
+    fam = family(run.scenario.run.family)
+    pop, traj = simulate(run.scenario)
+    k = min(len(traj), len(run.series.t))
     worst = 0.0
-    for channel, fields in a.values.items():
-        for name, values in fields.items():
-            worst = max(worst, float(np.max(np.abs(values[:k] - b(channel, name)[:k]))))
+    for channel, fields in run.series.values.items():
+        for name, recorded in fields.items():
+            engine = np.stack([fam.fields(traj[i], pop.params)[channel][name] for i in range(k)])
+            worst = max(worst, float(np.max(np.abs(recorded[:k] - engine))))
     return worst, k

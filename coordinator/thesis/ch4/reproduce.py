@@ -27,7 +27,7 @@ from gridswarm.coordinator.thesis.ch4 import bifurcation as ch4_bifurcation
 from gridswarm.coordinator.thesis.ch4 import figures as ch4_figures
 from gridswarm.coordinator.thesis.ch4 import kundur as ch4_kundur
 from gridswarm.coordinator.thesis.ch4 import systems as ch4_systems
-from gridswarm.coordinator.thesis.launched import max_difference
+from gridswarm.coordinator.thesis.launched import engine_difference
 from gridswarm.coordinator.thesis.rows import Row, Step, beside_engine, with_runner
 
 RUNNERS = ("engine", "lockstep", "realtime")
@@ -198,8 +198,7 @@ def _kundur(out: Path, quick: bool, mode: str) -> list[Row]:
     rows = with_runner(_kundur_rows(runs), mode)  # type: ignore[arg-type]
     if mode == "engine":
         return rows
-    engine = ch4_kundur.kundur_runs(dur, "engine", out / "runs")
-    diffs = [max_difference(a.series, b.series) for a, b in zip(got, engine, strict=True)]
+    diffs = [engine_difference(run) for run in got]
     rows.append(beside_engine("Kundur two-area, Cases 1 and 2", mode, "δ, δ̇",  # type: ignore[arg-type]
                               max(d for d, _ in diffs), "rad, rad/s",
                               f"4 runs of 4 agent processes over Zenoh, {sum(k for _, k in diffs)} steps in all"))
