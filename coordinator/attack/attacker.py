@@ -111,6 +111,7 @@ class Attacker:
         self.end_state = ""
         self._log: IO[str] = (out / LOG).open("w")
         self._lock = threading.Lock()
+        self._closing = False  # set under the lock: from then on no callback puts (its publisher is going)
         self._declared: list[Any] = []
 
     def __enter__(self) -> Attacker:
@@ -131,6 +132,8 @@ class Attacker:
         return self
 
     def __exit__(self, *exc: object) -> None:
+        with self._lock:  # a forgery being put finishes first; the states still arriving are forged no more
+            self._closing = True
         self.coordinator.close()
         for entity in reversed(self._declared):
             entity.undeclare()
@@ -180,18 +183,19 @@ class Attacker:
               genuine_env: Envelope, genuine: float | None, false: float | None) -> None:
         """Put, then log: ``stamp`` is the injected message's (seq, t_sim); ``genuine`` the value it displaces."""
         k = key(self.run, a.key, a.channel)
-        self.pubs[k].put(payload, attachment=mac)
-        line = json.dumps({
-            "t_wall_ns": time.time_ns(), "attack": i, "kind": a.kind, "key": k, "src": a.source, "seq": stamp[0],
-            "t_sim": stamp[1], "genuine_key": key(self.run, a.victim, a.channel), "genuine_seq": genuine_env.seq,
-            "genuine_t_sim": genuine_env.t_sim, "field": a.field, "genuine": genuine, "false": false,
-            "signed": mac is not None, "digest": digest(payload),
-        })
         with self._lock:
+            if self._closing:
+                return
+            self.pubs[k].put(payload, attachment=mac)
+            line = json.dumps({
+                "t_wall_ns": time.time_ns(), "attack": i, "kind": a.kind, "key": k, "src": a.source, "seq": stamp[0],
+                "t_sim": stamp[1], "genuine_key": key(self.run, a.victim, a.channel), "genuine_seq": genuine_env.seq,
+                "genuine_t_sim": genuine_env.t_sim, "field": a.field, "genuine": genuine, "false": false,
+                "signed": mac is not None, "digest": digest(payload),
+            })
             self.injected[i] += 1
             self.span.setdefault(i, [genuine_env.t_sim, genuine_env.t_sim])[1] = genuine_env.t_sim
-            if not self._log.closed:
-                self._log.write(line + "\n")
+            self._log.write(line + "\n")
 
     def _on_status(self, sample: zenoh.Sample) -> None:
         try:

@@ -37,11 +37,17 @@ def test_forged_unsigned_and_replayed_messages_are_rejected(tmp_path: Path, kura
     with open_session(scenario.bus) as session:
         sub = session.declare_subscriber(target, lambda s: captured.append(
             (s.payload.to_bytes(), s.attachment.to_bytes() if s.attachment is not None else b"")))
+        # a peer's states reach us only over a link to it, and its subscriptions travelled ahead of them on that
+        # link: once both receivers are heard, our puts reach them (a liveliness token may come sooner, by way of
+        # another peer)
+        heard = {a: threading.Event() for a in ("kuramoto/1", "kuramoto/3")}
+        links = [session.declare_subscriber(key(run, a, "state"), lambda _s, e=e: e.set()) for a, e in heard.items()]
         alive = Presence(session, run, ["kuramoto/1", "kuramoto/2", "kuramoto/3"])
         launcher = threading.Thread(target=lambda: result.update(launch(scenario, tmp_path)), daemon=True)
         launcher.start()
         try:
             alive.wait_all(30, "test waiting for agents")
+            assert all(e.wait(30) for e in heard.values()), "the receivers were never heard"
             time.sleep(2.0)  # well past step 64, so the first steps are replays now
             forged = encode("kuramoto.state", "kuramoto/2", 10**6, 0.0, {"phase": 3.0, "omega": 1.0})
             old = captured[:3]
@@ -51,7 +57,8 @@ def test_forged_unsigned_and_replayed_messages_are_rejected(tmp_path: Path, kura
                 session.put(target, payload, attachment=mac, congestion_control=zenoh.CongestionControl.BLOCK)
         finally:
             alive.close()
-            sub.undeclare()
+            for entity in (sub, *links):
+                entity.undeclare()
         launcher.join(90)
     assert result, "the run did not finish"
     for agent in result["agents"]:

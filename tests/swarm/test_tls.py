@@ -81,11 +81,10 @@ def test_a_run_over_tls_and_who_is_refused(tmp_path: Path, kuramoto: Path) -> No
                 for session in (impostor, agent_1):  # neither may speak for kuramoto/2
                     session.put(victim, spoof, congestion_control=zenoh.CongestionControl.BLOCK)
             impostor.put(key(run, "kuramoto/1", "state"), spoof)  # nor may the impostor for "its own" agent
-            time.sleep(0.5)
+            launcher.join(90)  # the observer hears the run to its end
         finally:
             alive.close()
             sub.undeclare()
-        launcher.join(90)
     assert result and result["state"] == "done", result
     assert len(seen) > 20 and SPOOF_SEQ not in seen, seen[-5:]  # genuine states arrive over TLS; spoofs never
     for agent in result["agents"]:
