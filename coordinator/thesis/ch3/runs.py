@@ -76,8 +76,13 @@ def engine(name: str, overrides: list[str] | None = None) -> Run:
 
 
 def _process_plan(n: int) -> list[str]:
-    """Launch overrides for a population of ``n``: one process per TCL up to `PROCESSES`, shard hosts beyond."""
-    return [] if n <= PROCESSES else [f"launch.agents_per_process={math.ceil(n / PROCESSES)}", "launch.batch=true"]
+    """Launch overrides for a population of ``n``: one process per TCL up to `PROCESSES`, shard hosts beyond —
+    with scenarios/ch3_scale.toml's timeouts, since thousands of liveliness tokens take a while to spread on two
+    cores."""
+    if n <= PROCESSES:
+        return []
+    return [f"launch.agents_per_process={math.ceil(n / PROCESSES)}", "launch.batch=true",
+            "timing.join_timeout_s=300", "timing.step_timeout_s=60", "timing.end_timeout_s=60"]
 
 
 @dataclass
