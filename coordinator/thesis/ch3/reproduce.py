@@ -6,8 +6,9 @@
 Every run is of a shipped ``scenarios/ch3_*.toml``: by the in-process engine, or with ``--runner lockstep`` as
 agent processes over Zenoh through the launcher (shard hosts for populations beyond 8), every number then computed
 from the recording, and each experiment closed by a ``check`` row: max |lockstep − engine| over the published
-states, which must be 0. ch. 3 has no delay or fault experiment, so it offers no real-time runner. Figures go to
-``OUT``.
+states, which must be 0. Populations beyond `runs.LOCKSTEP_MAX_N` stay in the engine; an experiment that has one
+says so in a row and labels all its rows ``engine``. ch. 3 has no delay or fault experiment, so it offers no
+real-time runner. Figures go to ``OUT``.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from gridswarm.coordinator.thesis.ch3 import averaging as ch3_averaging
 from gridswarm.coordinator.thesis.ch3 import phase as ch3_phase
 from gridswarm.coordinator.thesis.ch3.hardware import simavr_rows
 from gridswarm.coordinator.thesis.ch3.runs import Runs
-from gridswarm.coordinator.thesis.rows import Row, Step
+from gridswarm.coordinator.thesis.rows import Row, Step, with_runner
 
 RUNNERS = ("engine", "lockstep")
 
@@ -32,7 +33,11 @@ def experiments(out: Path, quick: bool, runner: str = "engine") -> list[Step]:
     runs = Runs(runner, out / "runs")
 
     def step(name: str, run: Callable[[], list[Row]]) -> Step:
-        return Step(name, lambda: run() + runs.check_rows(name), runner)  # type: ignore[arg-type]
+        def rows() -> list[Row]:
+            got = run()
+            return with_runner(got, runs.runner()) + runs.check_rows(name)  # type: ignore[arg-type]
+
+        return Step(name, rows, runner)  # type: ignore[arg-type]
 
     return [step("§3.1 hybrid model, single TCL", lambda: p.hybrid_and_single(out, quick, runs)),
             step("§3.2 Boolean Kuramoto, N = 4", lambda: p.ensemble_n4(out, quick, runs)),

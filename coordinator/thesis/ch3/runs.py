@@ -22,6 +22,7 @@ from gridswarm.family import Population
 HOUR = 3600.0
 PUBLISHED = {"T": T, "s": S, "phase": PHASE, "f": F}  # state column of each field a TCL publishes
 PROCESSES = 8  # a population larger than this runs in this many shard hosts, batched
+LOCKSTEP_MAX_N = 100  # larger populations stay in the engine under --runner lockstep (see `Runs.check_rows`)
 
 
 @dataclass(frozen=True)
@@ -94,11 +95,15 @@ class Runs:
     mode: str
     root: Path
     diffs: list[tuple[str, float, int]] = field(default_factory=list)  # (scenario, max |Δ|, steps) since the last
+    kept: list[tuple[str, int]] = field(default_factory=list)  # (scenario, N) kept in the engine since the last
     _count: int = 0
 
     def __call__(self, name: str, overrides: list[str] | None = None) -> Run:
         eng = engine(name, overrides)
         if self.mode == "engine":
+            return eng
+        if eng.pop.n > LOCKSTEP_MAX_N:
+            self.kept.append((name, eng.pop.n))
             return eng
         self._count += 1
         out = self.root / f"{self._count:03d}-{name}-{self.mode}"
@@ -111,11 +116,22 @@ class Runs:
         self.diffs.append((name, diff, k))
         return Run(got.scenario, got.population, traj)
 
+    def runner(self) -> str:
+        """What produced the experiment's numbers so far: the mode, or ``engine`` once any run was kept there."""
+        return "engine" if self.kept else self.mode
+
     def check_rows(self, experiment: str) -> list[Row]:
-        """The experiment's runs beside their engine twins (none in the engine); forgets them."""
+        """The experiment's runs beside their engine twins (none in the engine), and a row naming the runs kept in
+        the engine; forgets them."""
         diffs, self.diffs = self.diffs, []
+        kept, self.kept = self.kept, []
+        rows = [] if not kept else [Row(
+            experiment, "runs kept in the engine", None, ", ".join(f"N = {n}" for _, n in kept), "all", "",
+            f"populations beyond {LOCKSTEP_MAX_N} do not start in lockstep on this machine (N = 10 000 averaging: "
+            "no state of step 0 within 60 s); every row of this experiment is therefore labelled engine",
+            kind="extra", runner="engine")]
         if self.mode == "engine" or not diffs:
-            return []
-        return [beside_engine(experiment, self.mode, "T, s, φ, f", max(d for _, d, _ in diffs), "",  # type: ignore[arg-type]
-                              f"{len(diffs)} run(s) of agent processes over Zenoh, {sum(k for *_, k in diffs)} steps "
-                              "in all")]
+            return rows
+        note = f"{len(diffs)} run(s) of agent processes over Zenoh, {sum(k for *_, k in diffs)} steps in all"
+        return [*rows, beside_engine(experiment, self.mode, "T, s, φ, f",  # type: ignore[arg-type]
+                                     max(d for _, d, _ in diffs), "", note)]
