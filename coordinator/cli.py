@@ -10,7 +10,7 @@ import json
 import sys
 from importlib.metadata import version
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated
 
 import typer
 
@@ -68,110 +68,6 @@ def root(
     """
     _DEBUG["on"] = debug
     PROGRESS.quiet = quiet
-
-
-@app.command()
-def run(
-    scenario: Annotated[
-        Path | None, typer.Argument(help="scenario TOML file (default: $GRIDSWARM_SCENARIO)", dir_okay=False)
-    ] = None,
-    mode: ModeOpt = None,
-    out: OutOpt = None,
-    set_: SetOpt = None,
-    timeout: Annotated[float, typer.Option(help="fail a run that has not ended after this many wall seconds")] = 600,
-    net: Annotated[Literal["none", "emulated", "real"] | None,
-                   typer.Option(help="none | emulated | real (default: the scenario's net.mode)")] = None,
-    view: Annotated[bool, typer.Option("--view", help="watch the run live in the native Rerun viewer")] = False,
-    web: Annotated[bool, typer.Option("--web", help="watch the run live in the web viewer (prints its URL)")] = False,
-    save_rrd: Annotated[bool, typer.Option("--save-rrd", help="save the live view as OUT/run.rrd")] = False,
-    force: ForceOpt = False,
-) -> None:
-    """Run a scenario: every agent as its own OS process (or in-process with --mode engine).
-
-    \b
-    Example:
-      gridswarm run scenarios/kuramoto.toml --mode lockstep --out runs/k1
-      gridswarm run scenarios/kuramoto.toml --set kuramoto.n=16 --out runs/k16 --force
-    """
-    _run(scenario, mode, out, Path("gridswarm-run"), set_, timeout, net, view, save_rrd, force, web=web)
-
-
-def _run(scenario: Path | None, mode: str | None, out: Path | None, default_out: Path, set_: list[str] | None,
-         timeout: float, net: str | None, view: bool, save_rrd: bool, force: bool,
-         web: bool = False) -> dict[str, Any]:
-    """A run as `run` and `demo` make it: checked folder, progress, the summary table and the family's results."""
-    from rich.console import Console
-
-    from gridswarm.config.environ import out_dir, scenario_args
-    from gridswarm.coordinator.launch.launcher import launch, resolve
-    from gridswarm.coordinator.outputs import run_folder
-    from gridswarm.coordinator.progress import progress
-    from gridswarm.coordinator.report.outcome import phase_table, results
-    from gridswarm.coordinator.report.summary_table import print_summary
-    from gridswarm.coordinator.utility.summary import save_summary
-    from gridswarm.coordinator.view.display import require_display
-    from gridswarm.lifeline import stopped_by
-
-    if view:
-        require_display()  # before anything starts: a headless machine gets one line and exit 2
-    if net is not None:
-        set_ = [*(set_ or []), f"net.mode={net}"]
-    folder = out_dir(out, default_out)
-    path, overrides = scenario_args(scenario, set_)
-    resolved = resolve(path, mode, overrides)  # type: ignore[arg-type]
-    run_folder(folder, "--out", force)
-    sinks = (["--spawn"] if view else []) + (["--web"] if web else []) + (
-        ["--save", str(folder / "run.rrd")] if save_rrd else [])
-    dt, steps = resolved.run.dt, resolved.run.steps
-    # lockstep and engine report the step done; real time only its wall-clock schedule (late steps are counted
-    # by the agents and appear in the summary's overruns)
-    when = " on the wall-clock schedule" if resolved.mode == "realtime" else ""
-    end = resolved.run.duration  # the schedule runs on after the last step while the run closes
-
-    def advanced(t: float) -> None:
-        bar.update(min(round(t / dt), steps), detail=f"t = {min(t, end):.4g} s{when}")
-
-    try:
-        with stopped_by() as signals, progress(f"{resolved.run.family} · {resolved.mode}", steps) as bar:
-            # SIGTERM and SIGHUP stop the swarm as Ctrl-C does; the launcher completes the summary however it ends
-            summary = launch(resolved, folder, timeout, view=sinks or None, on_time=advanced)
-    except KeyboardInterrupt:
-        typer.echo(f"interrupted by {signals[0] if signals else 'SIGINT'}; every process stopped", err=True)
-        raise typer.Exit(130) from None
-    summary |= results(resolved, folder)
-    save_summary(folder, summary)
-    console = Console()
-    print_summary(summary, folder, console)
-    if "metrics_error" in summary:
-        console.print(f"no metrics: {summary['metrics_error']}")
-    if phases := summary.get("metrics", {}).get("phases"):
-        table, notes = phase_table(phases, f"{resolved.run.family}: the run phase by phase (from run.mcap)")
-        console.print(table)
-        for note in notes:
-            console.print(note, highlight=False)
-    return summary
-
-
-@app.command()
-def demo(
-    out: OutOpt = None,
-    mode: Annotated[Mode, typer.Option(help="engine | lockstep | realtime")] = "lockstep",
-    set_: SetOpt = None,
-    force: ForceOpt = False,
-) -> None:
-    """The main job on its embedded default (scenarios/ch3_load_following.toml): eight TCL agents, each its own
-    process over Zenoh peer mode on loopback, follow the utility's demand — 100 % → 50 % → 75 % of the synchronized
-    peak, then the utility's signal is lost (thesis ch. 3). Ends with the result phase by phase.
-
-    \b
-    Example:
-      gridswarm demo --out gridswarm-demo
-      gridswarm demo --mode engine --out demo-engine --force
-    """
-    from gridswarm import scenarios
-
-    _run(scenarios.path("ch3_load_following"), mode, out, Path("gridswarm-demo"), set_, 300, None, False, False,
-         force)
 
 
 @app.command()
@@ -263,15 +159,14 @@ def router(
 
 # Commands of the other parts register themselves: a module listed here defines ``register(app)`` and keeps
 # its heavy imports inside its commands (every agent process starts through this CLI). Listed by name, so the
-# coordinator does not import the hardware layer; a listed module that is missing is a broken install, said
-# at once rather than a command that silently is not there.
+# coordinator does not import the API or the hardware layer; a listed module that is missing is a broken install,
+# said at once rather than a command that silently is not there.
 COMMAND_MODULES = (
+    "gridswarm.api.cli",  # run, demo, sweep, report, info: the Python API's commands
     "gridswarm.coordinator.thesis.cli",
-    "gridswarm.coordinator.sweep.cli",
     "gridswarm.coordinator.record.cli",
     "gridswarm.coordinator.view.cli",
     "gridswarm.coordinator.replay.cli",
-    "gridswarm.coordinator.report.cli",
     "gridswarm.coordinator.net.cli",
     "gridswarm.coordinator.compose.cli",
     "gridswarm.coordinator.attack.cli",

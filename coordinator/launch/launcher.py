@@ -55,7 +55,12 @@ def new_run_id(name: str) -> str:
 
 def resolve(path: str | Path, mode: Mode | None, overrides: list[str] | None) -> Scenario:
     """The scenario as this run executes it: overrides, mode, unique run id, a free rendezvous port."""
-    base = load_scenario(path, overrides)
+    chose_endpoint = any(o.startswith("bus.rendezvous") for o in overrides or [])
+    return resolve_loaded(load_scenario(path, overrides), mode, chose_endpoint)
+
+
+def resolve_loaded(base: Scenario, mode: Mode | None, chose_endpoint: bool = False) -> Scenario:
+    """`resolve` of a scenario already loaded; ``chose_endpoint``: its overrides set ``bus.rendezvous``."""
     data = scenario_to_dict(base)
     if mode is not None:
         apply_override(data, f"run.mode={mode}")
@@ -63,13 +68,12 @@ def resolve(path: str | Path, mode: Mode | None, overrides: list[str] | None) ->
     if data["net"]["mode"] == "real" or data["security"]["transport"] != "none":
         # a router star: one TCP uplink per agent process, and one gate that checks logins and access
         data["bus"]["mode"] = "client"
-    chose_endpoint = any(o.startswith("bus.rendezvous") for o in overrides or [])
     if base.bus.rendezvous == BusConfig().rendezvous and not chose_endpoint:
         data["bus"]["rendezvous"] = free_tcp_endpoint()  # several runs may share a machine
     text = tomli_w.dumps(_without_none(data))
     from gridswarm.config.scenario import scenario_from_dict
 
-    return scenario_from_dict(data, source=str(path), text=text)
+    return scenario_from_dict(data, source=base.source, text=text)
 
 
 def _without_none(node: Any) -> Any:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import itertools
 import json
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -79,13 +79,13 @@ def check_metric(fam: Family, metric: str) -> None:
         raise SweepError(f"family {fam.name!r} has no metric {metric!r}; its metrics: {', '.join(fam.metric_names)}")
 
 
-def check_axes(scenario: Path, axes: list[Axis]) -> None:
+def check_axes(scenario: Path, axes: list[Axis], overrides: Sequence[str] = ()) -> None:
     """Refuse an axis that names no field of the scenario (an unknown table or key: the scenario refuses it, said
-    of the axis) or whose values leave the scenario as it is, or all say the same."""
-    base = load_scenario(scenario).model_dump(mode="json")
+    of the axis) or whose values leave the scenario as it is, or all say the same. ``overrides`` apply first."""
+    base = load_scenario(scenario, list(overrides)).model_dump(mode="json")
     for axis in axes:
         try:
-            variants = [load_scenario(scenario, overrides_for({axis.name: v})).model_dump(mode="json")
+            variants = [load_scenario(scenario, [*overrides, *overrides_for({axis.name: v})]).model_dump(mode="json")
                         for v in axis.values]
         except ConfigError as exc:  # an axis naming no field the scenario has: said of the axis, not of a --set
             raise SweepError(f"grid axis {axis.name!r}: {exc.problems[0][1]}") from None
@@ -96,29 +96,30 @@ def check_axes(scenario: Path, axes: list[Axis]) -> None:
             raise SweepError(f"grid axis {axis.name!r}: every value gives the same scenario")
 
 
-def check_grid(scenario: Path, axes: list[Axis], metric: str) -> None:
+def check_grid(scenario: Path, axes: list[Axis], metric: str, overrides: Sequence[str] = ()) -> None:
     """Everything a sweep refuses, checked before its first point runs."""
     if not 1 <= len(axes) <= 2:
         raise SweepError(f"--grid given {len(axes)} times: a sweep maps one or two axes")
-    check_metric(family(load_scenario(scenario).run.family), metric)
-    check_axes(scenario, axes)
+    check_metric(family(load_scenario(scenario, list(overrides)).run.family), metric)
+    check_axes(scenario, axes, overrides)
 
 
 def run_grid(
     scenario: Path, axes: list[Axis], mode: str, out: Path, metric: str,
-    on_point: Callable[[dict[str, float]], None] | None = None,
+    on_point: Callable[[dict[str, float]], None] | None = None, overrides: Sequence[str] = (),
 ) -> dict[str, Any]:
-    """Run every point; returns {"axes", "metric", "values" (nested as the grid), "points"}."""
+    """Run every point (``overrides`` first, then the point's); returns {"axes", "metric", "values" (nested as the
+    grid), "points"}."""
     from gridswarm.coordinator.launch.launcher import launch, resolve
 
-    check_grid(scenario, axes, metric)
+    check_grid(scenario, axes, metric, overrides)
     results = []
     shape = tuple(len(a.values) for a in axes)
     grid = np.full(shape, np.nan)
     for index in itertools.product(*(range(n) for n in shape)):
         point = {a.name: a.values[i] for a, i in zip(axes, index, strict=True)}
         folder = out / "_".join(f"{a.name}{a.labels[i]}" for a, i in zip(axes, index, strict=True)).replace("%", "pct")
-        resolved = resolve(scenario, mode, overrides_for(point))  # type: ignore[arg-type]
+        resolved = resolve(scenario, mode, [*overrides, *overrides_for(point)])  # type: ignore[arg-type]
         launch(resolved, folder)
         metrics = metrics_of(family(resolved.run.family), resolved, folder / "run.mcap")
         grid[index] = metrics[metric]

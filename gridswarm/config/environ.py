@@ -102,15 +102,21 @@ class EnvConfig(BaseModel):
             return given
         if self.scenario is None:
             raise ConfigError("environment", [(env_name("scenario"), "no scenario: pass one or set this variable")])
-        path = Path(self.scenario)
-        if path.suffix == ".toml" or path.exists():
-            return path
-        from gridswarm import scenarios
-
         try:
-            return scenarios.path(self.scenario)
+            return scenario_file(self.scenario)
         except FileNotFoundError as exc:
             raise ConfigError("environment", [(env_name("scenario"), str(exc))]) from None
+
+
+def scenario_file(name: str | Path) -> Path:
+    """A scenario named as a file (``runs/k1/scenario.toml``, anything ending ``.toml`` or existing) or as a shipped
+    one (``"kuramoto"``); FileNotFoundError naming the shipped ones when it is neither."""
+    path = Path(name)
+    if path.suffix == ".toml" or path.exists():
+        return path
+    from gridswarm import scenarios
+
+    return scenarios.path(str(name))
 
 
 def env_name(field: str) -> str:

@@ -325,16 +325,21 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scena
         text = path.read_text()
     except OSError as exc:
         raise ConfigError(str(path), [("", f"cannot read: {exc.strerror}")]) from None
+    return parse_scenario(text, str(path), overrides)
+
+
+def parse_scenario(text: str, source: str, overrides: list[str] | None = None) -> Scenario:
+    """A scenario from its TOML ``text`` (``source`` names it in errors: a file, or a recording's attachment)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         at = re.search(r"\(at line (\d+), column (\d+)\)", str(exc))  # tomllib says where only in its message
-        where = f"{path}:{at[1]}:{at[2]}" if at else ""
-        raise ConfigError(str(path), [("", f"not valid TOML: {exc}", where)]) from None
+        where = f"{source}:{at[1]}:{at[2]}" if at else ""
+        raise ConfigError(source, [("", f"not valid TOML: {exc}", where)]) from None
     for assignment in overrides or []:
         apply_override(data, assignment)
     try:
-        return scenario_from_dict(data, source=str(path), text=text)
+        return scenario_from_dict(data, source=source, text=text)
     except ConfigError as exc:
         from gridswarm.config.locate import placed
 
