@@ -1,26 +1,25 @@
 """gridswarm: multi-agent networked control over Eclipse Zenoh, one OS process per device agent.
 
-The public API (`gridswarm.api`) is exported here lazily (PEP 562): ``gridswarm.run``, ``gridswarm.open``,
-``gridswarm.sweep``, ``gridswarm.Scenario``, ``gridswarm.Run`` import the launcher, readers and plotting only
-when first used, so an agent process — which imports ``gridswarm.runtime`` — starts without them.
+The Python API (`gridswarm.api`) is exported here: `Scenario`, `run`, `open`, `Run`, `sweep`. Each is imported
+when first used (PEP 562), so an agent process — which imports ``gridswarm.runtime`` — starts without the
+launcher, the recording readers, matplotlib or pandas.
 """
 
 from __future__ import annotations
 
+import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from gridswarm.api import FieldSeries, Run, Scenario, open, run, sweep
+    from gridswarm.api import FieldSeries, MissingExtraError, Run, Scenario, UnknownSeriesError, open, run, sweep
 
-__all__ = ["FieldSeries", "Run", "Scenario", "open", "run", "sweep"]
+__all__ = ["FieldSeries", "MissingExtraError", "Run", "Scenario", "UnknownSeriesError", "open", "run", "sweep"]
 
 
 def __getattr__(name: str) -> Any:
-    if name in __all__:
-        import importlib
-
-        return getattr(importlib.import_module("gridswarm.api"), name)
-    raise AttributeError(f"module 'gridswarm' has no attribute {name!r}")
+    if name not in __all__:
+        raise AttributeError(f"module 'gridswarm' has no attribute {name!r}")
+    return getattr(importlib.import_module("gridswarm.api"), name)
 
 
 def __dir__() -> list[str]:

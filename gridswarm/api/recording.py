@@ -120,7 +120,8 @@ class Run:
             return found[0]
         have = ", ".join(f"{ch}.{f}" for ch, fields in recorded.items() for f in fields)
         if found:
-            raise UnknownSeriesError(f"{self.mcap}: {fam.name} field {name!r} is on several channels: say which ({have})")
+            raise UnknownSeriesError(f"{self.mcap}: {fam.name} field {name!r} is on several channels: say which "
+                                     f"({have})")
         raise UnknownSeriesError(f"{self.mcap}: {fam.name} recorded no field {name!r}; it has {have}")
 
     def series(self, family: str, field: str) -> FieldSeries:

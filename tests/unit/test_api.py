@@ -49,9 +49,9 @@ def test_a_typod_key_or_bad_value_is_the_clis_one_line_error() -> None:
 def test_a_file_that_is_no_recording_is_refused(tmp_path: Path) -> None:
     text = tmp_path / "notes.mcap"
     text.write_text("not a recording")
-    with pytest.raises(NotARecordingError, match="notes.mcap: not an MCAP file"):
+    with pytest.raises(NotARecordingError, match=r"notes\.mcap: not an MCAP file"):
         gridswarm.open(text)
-    with pytest.raises(NotARecordingError, match="holds no run.mcap"):
+    with pytest.raises(NotARecordingError, match=r"holds no run\.mcap"):
         gridswarm.open(tmp_path)
     with pytest.raises(NotARecordingError, match="no such file"):
         gridswarm.open(tmp_path / "missing.mcap")
@@ -128,5 +128,5 @@ def test_sweep_is_a_dataframe_of_every_point(tmp_path: Path) -> None:
     assert table.attrs["metric"] == "R_final" and (tmp_path / "sweep.json").is_file()
     for row in table.itertuples():
         assert gridswarm.open(row.folder).metrics()["R_final"] == row.R_final
-    with pytest.raises(UsageError, match="grid axis 'kuramoto.nope'"):
+    with pytest.raises(UsageError, match=r"grid axis 'kuramoto\.nope'"):
         gridswarm.sweep(scenario, grid={"kuramoto.nope": [1, 2]}, progress_display="none")
