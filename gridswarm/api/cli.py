@@ -142,10 +142,12 @@ def sweep(
     from rich.table import Table
 
     from gridswarm.api.sweeps import sweep_grid
+    from gridswarm.coordinator.outputs import writable_dir
     from gridswarm.coordinator.sweep.grid import heat_map, parse_axis
 
     axes = [parse_axis(g) for g in grid]
-    result = sweep_grid(scenario_of(scenario, set_), axes, mode, out, metric, progress_display="terminal")
+    sc = scenario_of(scenario, set_)
+    result = sweep_grid(sc, axes, mode, writable_dir(out, "--out"), metric, progress_display="terminal")
     chosen = result["metric"]
     (out / "sweep.json").write_text(json.dumps(result, indent=2))
     heat_map(result, out / "sweep.png")
@@ -172,8 +174,10 @@ def report(
       gridswarm report gridswarm-demo/run.mcap -o gridswarm-demo/report
     """
     from gridswarm.api.recording import open_run
+    from gridswarm.coordinator.outputs import writable_dir
 
-    metrics = open_run(mcap).report(out)
+    recording = open_run(mcap)
+    metrics = recording.report(writable_dir(out, "--out"))  # refused in the flag's own words
     typer.echo(json.dumps(metrics, indent=2) if json_ else f"{out / 'report.md'}")
 
 

@@ -187,7 +187,7 @@ class Run:
         from gridswarm.coordinator.outputs import writable_dir
         from gridswarm.coordinator.report.write import write_report
 
-        return write_report(self.mcap, writable_dir(Path(out), "out"))
+        return write_report(self.mcap, writable_dir(Path(out), "out="))
 
     def plot(self, family: str, field: str, ax: Axes | None = None, agents: list[str] | None = None) -> Axes:
         """``field`` of every agent (or of ``agents``) over simulated time, on ``ax`` or a new figure's axes."""

@@ -57,7 +57,7 @@ def run(
     resolved = resolve_loaded(sc.model, mode, chose_endpoint)
     keep = tempfile.TemporaryDirectory(prefix="gridswarm-run-") if out is None else None
     folder = Path(keep.name if keep is not None else out)  # type: ignore[arg-type]
-    run_folder(folder, "out", force)
+    run_folder(folder, "out=", force)
     sinks = (["--spawn"] if view else []) + (["--web"] if web else []) + (
         ["--save", str(folder / "run.rrd")] if save_rrd else [])
     dt, steps = resolved.run.dt, resolved.run.steps

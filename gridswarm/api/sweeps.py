@@ -53,10 +53,10 @@ def sweep_grid(scenario: Scenario | str | Path, axes: list[Axis], mode: Mode, ou
         raise SweepError(f"family {fam.name!r} has no default metric; name one (metric=, --metric)")
     path = sc.path
     if path is None:  # a scenario read out of a recording: its text as a file for the points to load
-        path = writable_dir(out, "out") / "base.toml"
+        path = writable_dir(out, "out=") / "base.toml"
         path.write_text(sc.text)
     check_grid(path, axes, chosen, sc.overrides)  # before a progress bar or a run
-    writable_dir(out, "out")
+    writable_dir(out, "out=")
     total = math.prod(len(a.values) for a in axes)
     with progress(f"sweep {chosen}", total, progress_display) as bar:
         done: list[dict[str, float]] = []
