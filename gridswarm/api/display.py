@@ -53,7 +53,7 @@ def chosen(display: Display) -> Display:
     if display not in DISPLAYS:
         from gridswarm.errors import UsageError
 
-        raise UsageError(f"progress={display!r}: expected one of {', '.join(DISPLAYS)}")
+        raise UsageError(f"progress_display={display!r}: expected one of {', '.join(DISPLAYS)}")
     if display != "auto":
         return display
     if terminal.shown():
