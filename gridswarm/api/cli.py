@@ -142,12 +142,11 @@ def sweep(
     from rich.table import Table
 
     from gridswarm.api.sweeps import sweep_grid
-    from gridswarm.coordinator.outputs import writable_dir
     from gridswarm.coordinator.sweep.grid import heat_map, parse_axis
 
     axes = [parse_axis(g) for g in grid]
-    sc = scenario_of(scenario, set_)
-    result = sweep_grid(sc, axes, mode, writable_dir(out, "--out"), metric, progress_display="terminal")
+    result = sweep_grid(scenario_of(scenario, set_), axes, mode, out, metric, progress_display="terminal",
+                        out_flag="--out")
     chosen = result["metric"]
     (out / "sweep.json").write_text(json.dumps(result, indent=2))
     heat_map(result, out / "sweep.png")

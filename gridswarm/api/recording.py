@@ -88,7 +88,8 @@ class Run:
     @cached_property
     def agents(self) -> tuple[str, ...]:
         """Every agent of the run, in population order (the columns of `series`)."""
-        return self.population_series.ids
+        model = self.scenario.model
+        return family(model.run.family).population(model).ids
 
     @cached_property
     def population_series(self) -> Series:

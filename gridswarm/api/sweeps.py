@@ -38,10 +38,12 @@ def axes_of(grid: Mapping[str, Sequence[float | str]]) -> list[Axis]:
 
 
 def sweep_grid(scenario: Scenario | str | Path, axes: list[Axis], mode: Mode, out: Path, metric: str = "",
-               progress_display: Display = "auto") -> dict[str, Any]:
+               progress_display: Display = "auto", out_flag: str = "out=") -> dict[str, Any]:
     """Every point of ``axes`` run into a folder of ``out``; the result as ``sweep.json`` holds it (axes, metric,
     values over the grid, every point's metrics). ``metric``: the one the grid's ``values`` map (default: the
-    family's own)."""
+    family's own). Nothing is created before the grid is checked; ``out_flag`` is how an error names ``out``."""
+    import tempfile
+
     from gridswarm.coordinator.outputs import writable_dir
     from gridswarm.coordinator.sweep.grid import SweepError, check_grid, run_grid
     from gridswarm.family import family
@@ -51,21 +53,22 @@ def sweep_grid(scenario: Scenario | str | Path, axes: list[Axis], mode: Mode, ou
     chosen = metric or fam.default_metric
     if not chosen:
         raise SweepError(f"family {fam.name!r} has no default metric; name one (metric=, --metric)")
-    path = sc.path
-    if path is None:  # a scenario read out of a recording: its text as a file for the points to load
-        path = writable_dir(out, "out=") / "base.toml"
-        path.write_text(sc.text)
-    check_grid(path, axes, chosen, sc.overrides)  # before a progress bar or a run
-    writable_dir(out, "out=")
-    total = math.prod(len(a.values) for a in axes)
-    with progress(f"sweep {chosen}", total, progress_display) as bar:
-        done: list[dict[str, float]] = []
+    with tempfile.TemporaryDirectory(prefix="gridswarm-scenario-") as scratch:
+        path = sc.path
+        if path is None:  # a scenario read out of a recording: its text as a file for the points to load
+            path = Path(scratch) / "scenario.toml"
+            path.write_text(sc.text)
+        check_grid(path, axes, chosen, sc.overrides)  # before a folder, a progress bar or a run
+        writable_dir(out, out_flag)
+        total = math.prod(len(a.values) for a in axes)
+        with progress(f"sweep {chosen}", total, progress_display) as bar:
+            done: list[dict[str, float]] = []
 
-        def point_done(point: dict[str, float]) -> None:
-            done.append(point)
-            bar.update(len(done), detail=", ".join(f"{k} = {v:g}" for k, v in point.items()))
+            def point_done(point: dict[str, float]) -> None:
+                done.append(point)
+                bar.update(len(done), detail=", ".join(f"{k} = {v:g}" for k, v in point.items()))
 
-        return run_grid(path, axes, mode, out, chosen, on_point=point_done, overrides=sc.overrides)
+            return run_grid(path, axes, mode, out, chosen, on_point=point_done, overrides=sc.overrides)
 
 
 def sweep(
