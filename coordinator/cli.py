@@ -14,8 +14,8 @@ from typing import Annotated
 
 import typer
 
-from gridswarm.config.scenario import Mode
 from gridswarm.coordinator import cli_errors
+from gridswarm.coordinator.cli_options import OutOpt, ScenarioOpt, SetOpt
 from gridswarm.coordinator.progress import SETTINGS as PROGRESS
 
 CONTEXT = {"help_option_names": ["-h", "--help"]}
@@ -28,23 +28,6 @@ app = typer.Typer(
     context_settings=CONTEXT,
 )
 _DEBUG = {"on": False}  # set by the root --debug before any command runs; read when a command fails
-
-ScenarioOpt = Annotated[
-    Path | None,
-    typer.Option("--scenario", "-s", help="scenario TOML file (default: $GRIDSWARM_SCENARIO)", dir_okay=False),
-]
-SetOpt = Annotated[
-    list[str] | None,
-    typer.Option("--set", metavar="KEY=VALUE", help="override a scenario value: dotted.key=value (TOML syntax), "
-                                                    "repeatable"),
-]
-OutOpt = Annotated[
-    Path | None,
-    typer.Option("--out", "-o", help="output folder for run.mcap and summary.json (default: $GRIDSWARM_OUT)"),
-]
-ModeOpt = Annotated[Mode | None, typer.Option(help="engine | lockstep | realtime (default: the scenario's)")]
-ForceOpt = Annotated[bool, typer.Option("--force", help="replace the run already in the output folder")]
-
 
 def _version(value: bool) -> None:
     if value:

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 import typer
 
 from gridswarm.config.scenario import Mode
-from gridswarm.coordinator.cli import ForceOpt, ModeOpt, OutOpt, SetOpt
+from gridswarm.coordinator.cli_options import ForceOpt, ModeOpt, OutOpt, SetOpt
 
 if TYPE_CHECKING:
     from gridswarm.api.recording import Run
