@@ -194,15 +194,20 @@ class Run:
         """``field`` of every agent (or of ``agents``) over simulated time, on ``ax`` or a new figure's axes."""
         import matplotlib.pyplot as plt
 
+        from gridswarm.coordinator.view.convert import ANGLE_FIELDS
+
         s = self.series(family, field)
         unknown = sorted(set(agents or ()) - set(s.ids))
         if unknown:
             raise UnknownSeriesError(f"no agent {', '.join(unknown)} in this run; it has {s.ids[0]} … {s.ids[-1]}")
         if ax is None:
-            ax = plt.subplots(figsize=(7, 3.5))[1]
+            ax = plt.subplots(figsize=(7, 3.5), layout="constrained")[1]
+        values = s.values.astype(float)
+        if s.name.rpartition(".")[2] in ANGLE_FIELDS:  # a wrapped angle: a gap at each wrap, not a vertical line
+            values[1:][np.abs(np.diff(values, axis=0)) > np.pi] = np.nan
         for j, agent in enumerate(s.ids):
             if agents is None or agent in agents:
-                ax.plot(s.t, s.values[:, j], lw=1, label=agent)
+                ax.plot(s.t, values[:, j], lw=1, label=agent)
         ax.set_xlabel("simulated time, s")
         ax.set_ylabel(s.doc or s.name)
         ax.set_title(f"{self.family} {s.name} · {self.scenario.model.run.mode}")
