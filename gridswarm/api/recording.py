@@ -83,6 +83,7 @@ class Run:
 
     @property
     def family(self) -> str:
+        """The device family that ran (``run.family``): the first argument of `series`, `frame` and `plot`."""
         return self.scenario.family
 
     @cached_property
