@@ -75,7 +75,8 @@ class Run:
     @cached_property
     def scenario(self) -> Scenario:
         """The scenario as the run executed it (the recording's ``scenario.toml`` attachment), to vary and run
-        again."""
+        again. It is the resolved one: its ``run.mode`` is the mode that ran, its ``bus.rendezvous`` the port
+        that run used (another run of it reuses that port, so two at once need ``.set("bus.rendezvous", …)``)."""
         text = attachments(self.mcap).get("scenario.toml")
         if text is None:
             raise NotARecordingError(self.mcap, "holds no scenario.toml attachment: not a gridswarm recording")
