@@ -12,14 +12,28 @@ from importlib.metadata import version
 from pathlib import Path
 from typing import Annotated
 
+import click
 import typer
+from typer.core import TyperGroup
 
 from gridswarm.coordinator import cli_errors
 from gridswarm.coordinator.cli_options import OutOpt, ScenarioOpt, SetOpt
 from gridswarm.coordinator.progress import SETTINGS as PROGRESS
 
 CONTEXT = {"help_option_names": ["-h", "--help"]}
+PROCESS_COMMANDS = ("agent", "coordinator", "record", "router")  # what `run` starts; a user seldom types them
+
+
+class UserFirst(TyperGroup):
+    """``--help`` lists what users run (demo, run, …) before the processes a run starts."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        names = super().list_commands(ctx)
+        return [n for n in names if n not in PROCESS_COMMANDS] + [n for n in names if n in PROCESS_COMMANDS]
+
+
 app = typer.Typer(
+    cls=UserFirst,
     help="gridswarm: multi-agent networked control over Eclipse Zenoh — one OS process per device agent.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
