@@ -127,8 +127,8 @@ class Runs:
         kept, self.kept = self.kept, []
         rows = [] if not kept else [Row(
             experiment, "runs kept in the engine", None, ", ".join(f"N = {n}" for _, n in kept), "all", "",
-            f"populations beyond {LOCKSTEP_MAX_N} do not start in lockstep on this machine (N = 10 000 averaging: "
-            "no state of step 0 within 60 s); every row of this experiment is therefore labelled engine",
+            f"populations beyond {LOCKSTEP_MAX_N} are kept in the engine (in lockstep the N = 10 000 averaging run "
+            "got no state of step 0 within 60 s on two cores); every row of this experiment is labelled engine",
             kind="extra", runner="engine")]
         if self.mode == "engine" or not diffs:
             return rows
