@@ -12,7 +12,6 @@ from importlib.metadata import version
 from pathlib import Path
 from typing import Annotated
 
-import click
 import typer
 from typer.core import TyperGroup
 
@@ -27,7 +26,7 @@ PROCESS_COMMANDS = ("agent", "coordinator", "record", "router")  # what `run` st
 class UserFirst(TyperGroup):
     """``--help`` lists what users run (demo, run, …) before the processes a run starts."""
 
-    def list_commands(self, ctx: click.Context) -> list[str]:
+    def list_commands(self, ctx: typer.Context) -> list[str]:
         names = super().list_commands(ctx)
         return [n for n in names if n not in PROCESS_COMMANDS] + [n for n in names if n in PROCESS_COMMANDS]
 

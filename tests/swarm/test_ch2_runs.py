@@ -48,14 +48,15 @@ def test_radapi_lockstep_equals_engine_and_talks_only_peer_to_peer(tmp_path: Pat
 
 def test_capi_goes_through_the_coordinator_only(tmp_path: Path) -> None:
     engine, lockstep, out = _pair(tmp_path, "ch2_nominal", "inverter.control=capi", "run.duration=1.0",
-                                  "refs.P_load=0.67")
+                                  'timeline=[{t = 0.1, name = "load step up", set = {P_load = 0.67}}]')
     for f in FIELDS:
         assert np.array_equal(getattr(engine, f), getattr(lockstep, f)), f
     cyber = [k for k in lockstep.links if k[0] == "cyber"]
     assert cyber == []  # no inverter listens to another's cyber channel
     ticks = [r for r in _coordinator_refs(out) if "Omega" in r]
     assert len(ticks) >= 49
-    # every Ω the inverters applied is the coordinator's broadcast, and the integrator moved (load 0.33 → 0.67)
+    # every Ω the inverters applied is the coordinator's broadcast, and the integrator moved (load 0.33 → 0.67 at
+    # 0.1 s; refs.P_load alone would start the run at its equilibrium)
     assert np.array_equal(lockstep.omega_sec[1:, 0], lockstep.omega_sec[1:, 1])
     assert lockstep.omega_sec[-1, 0] > lockstep.omega_sec[0, 0] + 1e-3
 
