@@ -247,11 +247,9 @@ def main(argv: Sequence[str]) -> None:
         stats = relay.stats()
     if len(argv) > 1:
         Path(argv[1]).write_text(json.dumps(stats, indent=2))
-    # SIGKILLed, it cannot take the network down: `net clean`'s work does, from its side — without the command
-    # line's imports, which under load cost seconds of the little time a swarm has to be gone
-    if outlived(launcher):
+    if outlived(launcher):  # SIGKILLed, it cannot take the network down: `net clean` does, from its side
         subprocess.Popen(["nsenter", f"--mount=/proc/self/fd/{home['mnt']}", f"--net=/proc/self/fd/{home['net']}",
-                          sys.executable, "-m", "gridswarm.coordinator.net.netns"], pass_fds=tuple(home.values()),
+                          sys.executable, "-m", "gridswarm", "net", "clean"], pass_fds=tuple(home.values()),
                          start_new_session=True, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                          stderr=subprocess.DEVNULL)
 
