@@ -150,7 +150,7 @@ def router(
         from gridswarm.security.auth import router_auth
 
         guard = router_auth(sc)  # the run's logins and its access control
-    run_router(bus, guard=guard)
+    run_router(bus, guard=guard, exit_at_stop=True)
 
 
 # Commands of the other parts register themselves: a module listed here defines ``register(app)`` and keeps

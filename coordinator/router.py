@@ -5,6 +5,7 @@ For runs across hosts: agents in client mode (``bus.mode = "client"``) connect t
 
 from __future__ import annotations
 
+import os
 import signal
 import threading
 
@@ -13,9 +14,15 @@ from gridswarm.config.scenario import BusConfig
 
 
 def run_router(
-    bus: BusConfig, ready: threading.Event | None = None, guard: Guard | tuple[dict, dict] | None = None
+    bus: BusConfig, ready: threading.Event | None = None, guard: Guard | tuple[dict, dict] | None = None,
+    exit_at_stop: bool = False,
 ) -> None:
-    """Serve until SIGINT or SIGTERM; ``guard`` = (usrpwd, access_control[, tls]) for an authenticated run."""
+    """Serve until SIGINT or SIGTERM; ``guard`` = (usrpwd, access_control[, tls]) for an authenticated run.
+
+    ``exit_at_stop`` (the router command's own process): end the process at once rather than close the session.
+    A router keeps nothing to save and its clients see its sockets close either way, while a graceful close,
+    with every client of the run closing at the same moment, can take seconds on a loaded machine — seconds
+    of the little time a stopped swarm has to be gone."""
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
@@ -26,3 +33,6 @@ def run_router(
             ready.set()
         while not stop.wait(0.2):
             pass
+        if exit_at_stop:
+            print("router stopped", flush=True)
+            os._exit(0)

@@ -14,6 +14,7 @@ import ctypes
 import os
 import signal
 import sys
+import time
 from collections.abc import Iterator, Mapping
 from typing import Any, TextIO
 
@@ -77,9 +78,19 @@ class _LossyLog:
         return getattr(self._stream, name)
 
 
-def outlived(launcher: int | None) -> bool:
-    """Whether the launcher this process followed is gone (its children were re-parented)."""
-    return launcher is not None and os.getppid() != launcher
+def outlived(launcher: int | None, grace_s: float = 0.0) -> bool:
+    """Whether the launcher this process followed is gone (this process was re-parented), waiting up to
+    ``grace_s`` for it to go. Why wait: the kernel's SIGTERM comes when the launcher's *thread* that started this
+    process ends, and of a killed launcher that can be a moment before its last thread — the parent is then
+    still there when the signal is handled."""
+    if launcher is None:
+        return False
+    deadline = time.monotonic() + grace_s
+    while os.getppid() == launcher:
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.02)
+    return True
 
 
 @contextlib.contextmanager

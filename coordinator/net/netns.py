@@ -296,3 +296,8 @@ def clean_stale() -> list[str]:
     """Tear down every network whose owner is gone (a launcher killed by SIGKILL cannot); returns the
     namespaces removed. `gridswarm net clean` does this on demand, every real network's start does it first."""
     return [ns for n in live_networks() if n["stale"] for ns in tear_down(n["tag"])]
+
+
+if __name__ == "__main__":  # what the relay of a killed launcher runs: `gridswarm net clean`, minus the CLI
+    removed = clean_stale()
+    print(f"removed {len(removed)} namespaces" + (f": {', '.join(removed)}" if removed else ""))

@@ -287,9 +287,11 @@ class RealNetwork:
         spec.write_text(json.dumps({"links": [link.to_dict() for link in self.plan.relay_links()]}, indent=2))
         command = netns.in_ns(self.plan.hub, sys.executable, "-m", "gridswarm.coordinator.net.relay", str(spec),
                               str(self.dir / "relay.json"))
+        # a launcher's relay dies with it; a manual network's (`net up`, no owner) must outlive the command
+        env = launched_environ(os.environ) if self.owner is not None else None
         with log_path.open("wb") as log:  # the child keeps its own descriptor
             self.relay = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                          start_new_session=True, env=launched_environ(os.environ))
+                                          start_new_session=True, env=env)
         deadline = time.monotonic() + READY_TIMEOUT_S
         while not log_path.read_text(errors="replace").startswith("ready"):
             if self.relay.poll() is not None or time.monotonic() > deadline:

@@ -237,9 +237,14 @@ def main(argv: Sequence[str]) -> None:
     # from there (the relay's own namespace is one of those to delete)
     home = {ns: os.open(f"/proc/{launcher}/ns/{ns}", os.O_RDONLY) for ns in ("mnt", "net")} if launcher else {}
     spec = json.loads(Path(argv[0]).read_text())
-    stop = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    stop, stopped_by = threading.Event(), []
+
+    def on_signal(signum: int, _frame: object) -> None:
+        stopped_by.append(signum)
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)  # the launcher's stop: it takes the network down itself
+    signal.signal(signal.SIGTERM, on_signal)  # the kernel's, as the launcher dies (or anyone's `kill`)
     with Relay([RelayLink.from_dict(d) for d in spec["links"]]) as relay:
         print("ready", *relay.ports, flush=True)
         while not stop.wait(0.2):
@@ -247,11 +252,14 @@ def main(argv: Sequence[str]) -> None:
         stats = relay.stats()
     if len(argv) > 1:
         Path(argv[1]).write_text(json.dumps(stats, indent=2))
-    if outlived(launcher):  # SIGKILLed, it cannot take the network down: `net clean` does, from its side
-        subprocess.Popen(["nsenter", f"--mount=/proc/self/fd/{home['mnt']}", f"--net=/proc/self/fd/{home['net']}",
-                          sys.executable, "-m", "gridswarm", "net", "clean"], pass_fds=tuple(home.values()),
-                         start_new_session=True, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                         stderr=subprocess.DEVNULL)
+    # SIGKILLed, the launcher cannot take the network down: `net clean`'s work does, from the launcher's side —
+    # run without the command line's imports, which under load cost seconds of the little time a swarm has to go
+    if outlived(launcher, grace_s=3.0 if signal.SIGTERM in stopped_by else 0.0):
+        with (Path(argv[0]).parent / "clean.log").open("wb") as log:
+            subprocess.Popen(["nsenter", f"--mount=/proc/self/fd/{home['mnt']}", f"--net=/proc/self/fd/{home['net']}",
+                              sys.executable, "-m", "gridswarm.coordinator.net.netns"],
+                             pass_fds=tuple(home.values()), start_new_session=True, stdin=subprocess.DEVNULL,
+                             stdout=log, stderr=subprocess.STDOUT)
 
 
 if __name__ == "__main__":

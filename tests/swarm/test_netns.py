@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -133,6 +134,10 @@ def test_net_cli_cleans_what_dead_runs_left_and_keeps_live_and_manual_ones(tmp_p
         shown = gridswarm("net", "up", str(scenario), "--out", str(tmp_path / "out")).stdout
         manual = shown.split("tag ", 1)[1].split(",", 1)[0]
         assert "up: 100 ms" in shown and shown.count("ip netns exec") == 5  # router, coordinator, recorder, 2
+        time.sleep(1.0)  # the relay outlives `net up`: it serves the processes started by hand from now on
+        relay_dir = tmp_path / "out" / "net"
+        assert processes_mentioning(str(relay_dir)) and not (relay_dir / "relay.json").exists(), (
+            (relay_dir / "relay.log").read_text())
         status = {n["tag"]: n for n in json.loads(gridswarm("net", "status", "--json").stdout)}
         assert status[crashed.tag]["stale"] and not status[live.tag]["stale"] and not status[manual]["stale"]
         assert sorted(status[crashed.tag]["namespaces"]) == sorted(crashed.namespaces)

@@ -151,12 +151,9 @@ def test_ip_loss_becomes_tcp_retransmission_delay_not_message_loss(real_run: Pat
     print("\nlink delays, ms (p50 / p99):")
     for (src, dst), v in sorted(links.items()):
         print(f"  {src} → {dst}: {v['delay_p50_ms']:.1f} / {v['delay_p99_ms']:.1f}")
-    for dst in ("kuramoto/1", "kuramoto/3", "kuramoto/4"):
-        # a lost segment that waits for Linux's retransmission timeout (at least 200 ms) shows in the tail; a
-        # clean link's tail is only scheduling noise, which on a loaded machine can be as long, so the clean
-        # link is compared at the recorder below, where that noise cancels out
-        assert links[("kuramoto/2", dst)]["delay_p99_ms"] >= 190, (dst, links[("kuramoto/2", dst)])
-
+    # How long a lost segment holds the stream up is Linux's choice: fast retransmit or RACK-TLP recover most
+    # within a few round trips (10–30 ms here), only a lost retransmission waits for the 200 ms timeout — so no
+    # tail length is asserted per receiver, whose own scheduling noise on a loaded machine is as long.
     # Per step, the same step's messages from a lossy and a clean sender, both seen by the recorder behind
     # their uplinks: stalls of the hub (router, relay, recorder) hit both alike and cancel out.
     lat = _recorder_latency(real_run)
