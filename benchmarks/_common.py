@@ -7,6 +7,7 @@ uses: peer mode, loopback TCP, multicast scouting off, one listening hub that ev
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import importlib.metadata
 import json
@@ -52,6 +53,20 @@ def bare_config(hub: str, listening: bool) -> zenoh.Config:
     for path, value in settings.items():
         conf.insert_json5(path, json.dumps(value))
     return conf
+
+
+def agent_parser(description: str) -> argparse.ArgumentParser:
+    """Options every floor agent takes: its bus, its run, its row of the workload (`Workload.agent_args`)."""
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("--hub", required=True)
+    ap.add_argument("--run", required=True)
+    ap.add_argument("--index", type=int, required=True)
+    ap.add_argument("--n", type=int, required=True)
+    ap.add_argument("--steps", type=int, required=True)
+    ap.add_argument("--dt", type=float, required=True)
+    ap.add_argument("--omega", type=float, required=True)
+    ap.add_argument("--phase0", type=float, required=True)
+    return ap
 
 
 def machine() -> dict[str, Any]:
@@ -207,20 +222,19 @@ class SwarmSampler:
         return self._marks["end"] - self._marks["ready"]
 
 
-def run_scenario(path: Path, mode: str, overrides: list[str], timeout_s: float,
-                 sample: bool = False) -> dict[str, Any]:
-    """One gridswarm run through `coordinator.launcher` (resolve + launch), as `gridswarm run` does it.
-
-    Returns the coordinator's stepping wall time (``stepping_s``: first tick to the last closing report) and,
-    with ``sample``, the swarm's peak RSS and CPU over the stepping window. Fails with the coordinator's log
-    tail if the run did not end with every agent done; a passing run leaves no files behind.
-    """
+def launch_run(path: Path, mode: str, overrides: list[str], timeout_s: float,
+               sampler: SwarmSampler | None = None) -> tuple[Any, dict[str, Any], float]:
+    """One gridswarm run through `coordinator.launcher` (resolve + launch), as `gridswarm run` does it; returns
+    the resolved scenario, its summary and the wall time of the whole launch. Raises `RuntimeError` with the
+    coordinator's log tail if the run did not end with every agent done; a passing run leaves no files behind.
+    ``sampler`` watches the run's coordinator log while it lasts."""
     from gridswarm.coordinator.launch.launcher import launch, resolve
 
     # benchmarks measure beyond the machine's budget on purpose (docs/scale.md): no refusal, no stop for lag
     scenario = resolve(path, mode, [*overrides, "launch.over_capacity=run", "timing.max_lag_s=3600"])
     out = Path(tempfile.mkdtemp(prefix="gs-bench-"))
-    sampler = SwarmSampler().watch(out / "logs" / "coordinator.log") if sample else None
+    if sampler is not None:
+        sampler.watch(out / "logs" / "coordinator.log")
     t0 = time.perf_counter()
     try:
         summary = launch(scenario, out, timeout_s=timeout_s)
@@ -238,6 +252,16 @@ def run_scenario(path: Path, mode: str, overrides: list[str], timeout_s: float,
         raise RuntimeError(f"gridswarm run failed: {summary['state']} {summary.get('reason', '')} "
                            f"{bad[:5]}; see {out}")
     shutil.rmtree(out, ignore_errors=True)
+    return scenario, summary, total
+
+
+def run_scenario(path: Path, mode: str, overrides: list[str], timeout_s: float,
+                 sample: bool = False) -> dict[str, Any]:
+    """`launch_run`'s figures: the coordinator's stepping wall time (``stepping_s``: first tick to the last
+    closing report) and, with ``sample``, the swarm's peak RSS and CPU over the stepping window."""
+    sampler = SwarmSampler() if sample else None
+    scenario, summary, total = launch_run(path, mode, overrides, timeout_s, sampler)
+    steps = scenario.run.steps
     report: dict[str, Any] = {
         "steps": steps, "exchange": summary.get("exchange"), "stepping_s": summary["duration_s"],
         "ms_per_step": 1e3 * summary["duration_s"] / steps,

@@ -10,7 +10,6 @@ is lost to an undiscovered peer. Prints its final phase as one JSON line.
 
 from __future__ import annotations
 
-import argparse
 import json
 import queue
 import threading
@@ -18,7 +17,7 @@ import threading
 import msgpack
 import numpy as np
 import zenoh
-from _common import Roll, bare_config
+from _common import Roll, agent_parser, bare_config
 
 from gridswarm.agents.kuramoto import TWO_PI, rk4_step
 
@@ -92,15 +91,7 @@ def main(hub: str, run: str, me: int, n: int, steps: int, dt: float, omega: floa
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description="one bare-Zenoh lockstep agent (internal to lockstep.py)")
-    ap.add_argument("--hub", required=True)
-    ap.add_argument("--run", required=True)
-    ap.add_argument("--index", type=int, required=True)
-    ap.add_argument("--n", type=int, required=True)
-    ap.add_argument("--steps", type=int, required=True)
-    ap.add_argument("--dt", type=float, required=True)
-    ap.add_argument("--omega", type=float, required=True)
-    ap.add_argument("--phase0", type=float, required=True)
+    ap = agent_parser("one bare-Zenoh lockstep agent (internal to lockstep.py)")
     ap.add_argument("--timeout", type=float, default=60.0)
     ap.add_argument("--exchange", choices=["mesh", "hub"], default="mesh")
     a = ap.parse_args()

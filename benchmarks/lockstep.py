@@ -66,6 +66,11 @@ class Workload:
         coupling = [step_refs(scenario, k).get("K", k0) for k in range(steps + 1)]
         return cls(n, steps, scenario.run.dt, pop.params["omega"], pop.x0, pop.params["weight"], coupling), scenario
 
+    def agent_args(self, hub: str, run: str, i: int) -> list[str]:
+        """Command line of a floor agent taking row ``i`` (`_common.agent_parser`)."""
+        return ["--hub", hub, "--run", run, "--index", str(i), "--n", str(self.n), "--steps", str(self.steps),
+                "--dt", repr(self.dt), "--omega", repr(float(self.omega[i])), "--phase0", repr(float(self.phase0[i]))]
+
     def reference(self) -> np.ndarray:
         """Final phases of all N rows stepped at once (what the in-process engine does)."""
         x = self.phase0.copy()
@@ -141,9 +146,7 @@ def run_floor(w: Workload, exchange: str) -> dict[str, Any]:
         ready = Roll(session, f"bench/{run}/ready")
         token = session.liveliness().declare_token(f"bench/{run}/alive/coord")
         for i in range(w.n):
-            args = ["--hub", hub, "--run", run, "--index", str(i), "--n", str(w.n), "--steps", str(w.steps),
-                    "--dt", repr(w.dt), "--omega", repr(float(w.omega[i])), "--phase0", repr(float(w.phase0[i])),
-                    "--timeout", str(TIMEOUT_S), "--exchange", exchange]
+            args = [*w.agent_args(hub, run, i), "--timeout", str(TIMEOUT_S), "--exchange", exchange]
             procs.append(spawn("_floor_agent.py", args))
         ready.wait({str(i) for i in range(w.n)}, TIMEOUT_S)
         t0 = time.perf_counter()

@@ -14,12 +14,12 @@ from support import BENCHMARKS
 pytestmark = pytest.mark.timeout(180)
 
 
-def run(script: str, *args: str) -> subprocess.CompletedProcess[str]:
+def run(script: str, *args: str, timeout_s: float = 170) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, str(BENCHMARKS / script), *args], capture_output=True, text=True,
-                          timeout=170, check=False)
+                          timeout=timeout_s, check=False)
 
 
-@pytest.mark.parametrize("script", ["lockstep.py", "messaging.py", "scale.py", "peers/run.py"])
+@pytest.mark.parametrize("script", ["lockstep.py", "messaging.py", "scale.py", "peers/run.py", "realtime.py"])
 def test_help(script: str) -> None:
     proc = run(script, "--help")
     assert proc.returncode == 0, proc.stderr
@@ -73,3 +73,28 @@ def test_peers_gridswarm_side_quick() -> None:
     cell = row["tools"]["gridswarm"]
     assert row["n"] == 4 and cell["median_ms"] > 0 and not cell["failed_runs"]
     assert cell["exchange"] in ("board", "mesh", None)
+
+
+@pytest.mark.timeout(320)  # six real-time runs of 3 s each, plus start-up: ~1 min idle, more under load
+def test_realtime_quick() -> None:
+    proc = run("realtime.py", "--quick", "--json", timeout_s=300)
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    cells = {(c["dt_ms"], c["n"]): c for c in report["cells"]}
+    assert set(cells) == {(50.0, 4), (50.0, 8)}
+    for (_, n), cell in cells.items():
+        assert cell["steps"] == 60
+        for side in ("drained", "callback", "gridswarm"):
+            got = cell[side]
+            if "failed" in got:  # a failed run is reported, with its reason, never as a figure
+                assert n != 4 and got["failed"], (side, got)
+                continue
+            assert len(got["late_per_agent"]) == n and 0 <= got["late_mean"] <= got["late_worst"] <= 1
+    small = cells[(50.0, 4)]
+    assert all("failed" not in small[side] for side in ("drained", "callback", "gridswarm")), small
+    assert small["drained"]["received"] > 0 and small["gridswarm"]["processes"] == 4
+    assert small["drained"]["late_mean"] <= 0.01  # 4 processes at 20 Hz: the bare floor keeps up
+    (per_dt,) = report["per_dt"]
+    assert per_dt["keep_up_n"]["drained"] in (4, 8)
+    if small["drained"]["late_mean"] > 0:
+        assert small["ratio_late"] == pytest.approx(small["gridswarm"]["late_mean"] / small["drained"]["late_mean"])
