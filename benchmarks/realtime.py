@@ -27,6 +27,7 @@ import json
 import os
 import secrets
 import statistics
+import subprocess
 import time
 from typing import Any
 
@@ -75,8 +76,12 @@ def change_points(coupling: list[float]) -> list[list[float]]:
     return [[k, c] for k, c in enumerate(coupling) if k == 0 or c != coupling[k - 1]]
 
 
-def fractions(late: list[float], **extra: Any) -> dict[str, Any]:
-    return {"late_mean": statistics.fmean(late), "late_worst": max(late), "late_per_agent": late, **extra}
+def fractions(late: list[float], received: int, ticks: int, **extra: Any) -> dict[str, Any]:
+    """A run's figures from its agents' late fractions; ``delivered``: of the N(N−1)·ticks states sent, the
+    share the agents took in while they stepped (the congestion control drops rather than blocks)."""
+    n = len(late)
+    return {"late_mean": statistics.fmean(late), "late_worst": max(late), "late_per_agent": late,
+            "received": received, "delivered": received / (n * (n - 1) * ticks), **extra}
 
 
 # -- the floors ----------------------------------------------------------------------------------------------
@@ -101,7 +106,7 @@ def run_floor(w: Workload, variant: str) -> dict[str, Any]:
     if any(codes):
         raise RuntimeError(f"{variant} floor agents exited with {sorted(set(codes))}")
     late = [r["late"] / r["steps"] for r in sorted(reports, key=lambda r: r["index"])]
-    return fractions(late, received=sum(r["received"] for r in reports),
+    return fractions(late, sum(r["received"] for r in reports), w.steps + 1,
                      total_s=round(time.perf_counter() - t_start, 2))
 
 
@@ -115,8 +120,8 @@ def run_gridswarm(n: int, dt: float, duration: float) -> dict[str, Any]:
     processes = len({a["pid"] for a in agents})
     if processes != n:  # each agent reports its process's late steps: only one agent a process is comparable
         raise RuntimeError(f"gridswarm ran {n} agents in {processes} processes, not one each")
-    return fractions([a["overruns"] / ticks for a in agents], processes=processes,
-                     total_s=round(time.perf_counter() - t_start, 2))
+    return fractions([a["overruns"] / ticks for a in agents], sum(a["received"] for a in agents), ticks,
+                     processes=processes, total_s=round(time.perf_counter() - t_start, 2))
 
 
 def measure(side: str, w: Workload, duration: float) -> dict[str, Any]:
@@ -125,7 +130,7 @@ def measure(side: str, w: Workload, duration: float) -> dict[str, Any]:
         if side == "gridswarm":
             return run_gridswarm(w.n, w.dt, duration)
         return run_floor(w, side)
-    except (RuntimeError, TimeoutError) as exc:
+    except (RuntimeError, TimeoutError, subprocess.TimeoutExpired) as exc:
         return {"failed": " | ".join(str(exc).strip().splitlines()[:3])[:400]}
 
 
