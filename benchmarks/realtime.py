@@ -131,7 +131,7 @@ def measure(side: str, w: Workload, duration: float) -> dict[str, Any]:
             return run_gridswarm(w.n, w.dt, duration)
         return run_floor(w, side)
     except (RuntimeError, TimeoutError, subprocess.TimeoutExpired) as exc:
-        return {"failed": " | ".join(str(exc).strip().splitlines()[:3])[:400]}
+        return {"failed": str(exc).strip().splitlines()[0][:400]}  # the reason (and where the logs are)
 
 
 # -- the benchmark -------------------------------------------------------------------------------------------
