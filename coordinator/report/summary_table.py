@@ -18,6 +18,20 @@ def elided(items: list[Any], keep: int) -> tuple[list[Any], int, list[Any]]:
     return items[:half], len(items) - 2 * half, items[-half:]
 
 
+KEEP_UP = 0.01  # real time keeps up while at most this share of steps end after the next one is due
+
+
+def late_share(summary: dict[str, Any]) -> tuple[float, float] | None:
+    """Real time: the share of steps whose work ended after the next step was due, mean over processes and the
+    worst one (None for lockstep). Per process, not per agent: the agents of a shard host share its clock."""
+    if summary["mode"] != "realtime" or not summary["agents"]:
+        return None
+    ticks = summary["steps"] + 1  # the clock's ticks k = 0 … steps
+    per_process = {a["pid"]: a["overruns"] / ticks for a in summary["agents"]}
+    shares = list(per_process.values())
+    return sum(shares) / len(shares), max(shares)
+
+
 def print_summary(summary: dict[str, Any], out: Path, console: Console | None = None) -> None:
     console = console or Console()
     agents = summary["agents"]
@@ -44,3 +58,11 @@ def print_summary(summary: dict[str, Any], out: Path, console: Console | None = 
         f"{len(agents)} agents, {len({a['pid'] for a in agents})} processes, {summary['duration_s']:.2f} s wall · "
         f"recorded {rec.get('recorded', 0)} messages, {missing} missing → {out / 'run.mcap'}, {out / 'summary.json'}"
     )
+    late = late_share(summary)
+    if late is not None and late[0] > KEEP_UP:
+        console.print(
+            f"[yellow]real time did not keep up: {late[0]:.1%} of steps ended after the next one was due (worst "
+            f"process {late[1]:.1%}), so the agents' delays include this machine's; use shard hosts "
+            "(launch.agents_per_process with launch.batch = true), a larger run.dt or fewer agents[/yellow]")
+    elif late is not None:
+        console.print(f"real time kept up: {late[0]:.1%} of steps late (worst process {late[1]:.1%})")

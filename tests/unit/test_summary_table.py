@@ -1,0 +1,43 @@
+"""The end of a run's printout: a real-time run says whether it kept up, per process, with what to change."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+
+from gridswarm.coordinator.report.summary_table import late_share, print_summary
+
+
+def _summary(mode: str, overruns: dict[str, tuple[int, int]], steps: int = 99) -> dict[str, Any]:
+    """agent id → (pid, overruns)."""
+    agents = [{"id": a, "pid": pid, "state": "done", "published": steps + 1, "received": 0, "dropped": {},
+               "overruns": n} for a, (pid, n) in overruns.items()]
+    return {"run_id": "r", "mode": mode, "steps": steps, "dt": 0.01, "duration_s": 1.0, "agents": agents,
+            "recorder": {"recorded": 0, "missing": {}}}
+
+
+def _printed(summary: dict[str, Any]) -> str:
+    console = Console(record=True, width=200)
+    print_summary(summary, Path("out"), console)
+    return console.export_text()
+
+
+def test_late_share_is_per_process_over_the_clocks_ticks() -> None:
+    # two shard hosts of two agents each (agents of one process share its clock), 100 ticks
+    s = _summary("realtime", {"a/1": (10, 50), "a/2": (10, 50), "a/3": (11, 0), "a/4": (11, 0)})
+    assert late_share(s) == (0.25, 0.5)
+    assert late_share(_summary("lockstep", {"a/1": (10, 50)})) is None
+
+
+def test_a_run_that_fell_behind_says_so_with_what_to_change() -> None:
+    text = _printed(_summary("realtime", {"a/1": (10, 30), "a/2": (11, 2)}))
+    assert "real time did not keep up: 16.0% of steps ended after the next one was due (worst process 30.0%)" in text
+    assert "launch.agents_per_process" in text and "run.dt" in text
+
+
+def test_a_run_that_kept_up_says_that_and_lockstep_says_nothing() -> None:
+    assert "real time kept up: 0.5% of steps late (worst process 1.0%)" in _printed(
+        _summary("realtime", {"a/1": (10, 1), "a/2": (11, 0)}))
+    assert "real time" not in _printed(_summary("lockstep", {"a/1": (10, 0)}))
