@@ -10,18 +10,17 @@ puts one msgpack tuple ``(i, k, phase)``. Two ways to receive:
   read from an agent wins;
 * ``callback`` — a Python callback per message writes the phase into the array the step reads.
 
-A step is late when its work ends after the next step is due, counted exactly as `RealtimeClock.done` counts an
-overrun (steps 0…steps). Start barrier: subscribers and publisher first, then an *alive* token; once every alive
-token (and the benchmark's) is seen, a *ready* token; the benchmark then declares the start token
-``start/<epoch_ns>`` and undeclares it once it holds every report, which lets the agents go. Prints one JSON line:
-its late steps out of the steps taken.
+Paced by gridswarm's own `RealtimeClock` (steps 0…steps): a step is late when its work ends after the next step
+is due, counted by `RealtimeClock.done`, as in a gridswarm agent. Start barrier: subscribers and publisher
+first, then an *alive* token; once every alive token (and the benchmark's) is seen, a *ready* token; the benchmark
+then declares the start token ``start/<epoch_ns>`` and undeclares it once it holds every report, which lets the
+agents go. Prints one JSON line: its late steps out of the steps taken.
 """
 
 from __future__ import annotations
 
 import json
 import threading
-import time
 
 import msgpack
 import numpy as np
@@ -29,6 +28,7 @@ import zenoh
 from _common import Roll, agent_parser, bare_config
 
 from gridswarm.agents.kuramoto import TWO_PI, rk4_step
+from gridswarm.runtime.clock import RealtimeClock
 
 
 class Start:
@@ -76,7 +76,6 @@ def main(hub: str, run: str, me: int, n: int, steps: int, dt: float, omega: floa
     weight = np.ones((1, n))
     weight[0, me] = 0.0  # all-to-all without self, as gridswarm's adjacency
     x, w = np.array([phase0]), np.array([omega])
-    late = 0
     with zenoh.open(bare_config(hub, listening=False)) as session:
         start = Start(session, f"bench/{run}/start")
         handler = zenoh.handlers.RingChannel(4 * n) if variant == "drained" else inbox.on_sample
@@ -91,20 +90,18 @@ def main(hub: str, run: str, me: int, n: int, steps: int, dt: float, omega: floa
         if not start.started.wait(timeout_s):
             raise TimeoutError(f"agent {me}: no start token after {timeout_s:g} s")
         assert start.epoch_ns is not None
-        epoch = start.epoch_ns / 1e9
-        for k in range(steps + 1):  # RealtimeClock's loop: sleep until due, work, count late
-            wait = epoch + k * dt - time.time()
-            if wait > 0:
-                time.sleep(wait)
+        # gridswarm's own clock, so both sides sleep until due and count a late step the same way
+        clock = RealtimeClock(steps, dt, 1.0, start.epoch_ns)
+        for tick in clock:
+            k = tick.k
             if variant == "drained":
                 while (sample := sub.try_recv()) is not None:
                     inbox.on_sample(sample)
             if k > 0:
                 x = rk4_step(x, inbox.phase.copy(), weight * inbox.heard, w, coupling_at(changes, k) / n, dt)
             pub.put(msgpack.packb((me, k, float(x[0]))))
-            if time.time() > epoch + (k + 1) * dt:
-                late += 1
-        report = {"index": me, "late": late, "steps": steps + 1, "received": inbox.received}
+            clock.done()
+        report = {"index": me, "late": clock.overruns, "steps": steps + 1, "received": inbox.received}
         print(json.dumps(report), flush=True)
         start.ended.wait(timeout_s)  # keep the mesh whole until every agent has stepped
         alive.close()

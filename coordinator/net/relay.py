@@ -237,10 +237,10 @@ def main(argv: Sequence[str]) -> None:
     # from there (the relay's own namespace is one of those to delete)
     home = {ns: os.open(f"/proc/{launcher}/ns/{ns}", os.O_RDONLY) for ns in ("mnt", "net")} if launcher else {}
     spec = json.loads(Path(argv[0]).read_text())
-    stop, stopped_by = threading.Event(), []
+    stop, signals = threading.Event(), []
 
     def on_signal(signum: int, _frame: object) -> None:
-        stopped_by.append(signum)
+        signals.append(signum)
         stop.set()
 
     signal.signal(signal.SIGINT, on_signal)  # the launcher's stop: it takes the network down itself
@@ -254,7 +254,7 @@ def main(argv: Sequence[str]) -> None:
         Path(argv[1]).write_text(json.dumps(stats, indent=2))
     # SIGKILLed, the launcher cannot take the network down: `net clean`'s work does, from the launcher's side —
     # run without the command line's imports, which under load cost seconds of the little time a swarm has to go
-    if outlived(launcher, grace_s=3.0 if signal.SIGTERM in stopped_by else 0.0):
+    if outlived(launcher, grace_s=3.0 if signal.SIGTERM in signals else 0.0):
         with (Path(argv[0]).parent / "clean.log").open("wb") as log:
             subprocess.Popen(["nsenter", f"--mount=/proc/self/fd/{home['mnt']}", f"--net=/proc/self/fd/{home['net']}",
                               sys.executable, "-m", "gridswarm.coordinator.net.netns"],
