@@ -7,15 +7,18 @@ declares; the same declaration yields the JSON schema the recorder stores in MCA
 
 from __future__ import annotations
 
+import functools
 import math
+import sys
 import time
 from collections import Counter, defaultdict
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Any
+from typing import Annotated, Any, Literal, NamedTuple, Union
 
 import msgpack
+import msgspec
 
 SCHEMA_VERSION = 1
 MAX_PAYLOAD_BYTES = 64 * 1024
@@ -175,6 +178,7 @@ def register(message_type: MessageType) -> MessageType:
     if existing is not None and existing != message_type:
         raise ValueError(f"message type {message_type.name!r} is already registered differently")
     _TYPES[message_type.name] = message_type
+    _compiled.cache_clear()
     return message_type
 
 
@@ -182,8 +186,9 @@ def message_type(name: str) -> MessageType:
     return _TYPES[name]
 
 
-@dataclass(frozen=True, slots=True)
-class Envelope:
+class Envelope(NamedTuple):
+    """A decoded, validated message (a tuple: built once per message, the cheapest record Python has)."""
+
     type: str
     src: str
     seq: int
@@ -208,7 +213,29 @@ def encode(type_: str, src: str, seq: int, t_sim: float, body: Mapping[str, Any]
 
 
 def decode(payload: bytes, max_bytes: int = MAX_PAYLOAD_BYTES) -> Envelope:
-    """Decode and validate one message; raises `Rejected` with the reason."""
+    """Decode and validate one message; raises `Rejected` with the reason.
+
+    Every message first meets the compiled decoder (`_compiled`), which takes exactly the envelopes genuine
+    senders write; whatever it refuses — bad, or merely unusual (an extra field, a type with optional fields) —
+    goes through `checked_decode`, the reference, which accepts it or names what is wrong."""
+    if len(payload) > max_bytes:
+        raise Rejected(Drop.OVERSIZE, f"{len(payload)} bytes > {max_bytes}")
+    env = compiled_decode(payload)
+    return env if env is not None else checked_decode(payload, max_bytes)
+
+
+def compiled_decode(payload: bytes) -> Envelope | None:
+    """The compiled decoder alone: the envelope, or None where it refuses (then `checked_decode` decides)."""
+    decoder, names = _compiled()
+    try:
+        env = decoder.decode(payload)
+    except (msgspec.DecodeError, msgspec.ValidationError):
+        return None
+    return Envelope(names[type(env)], env.src, env.seq, env.t_sim, env.t_pub, _asdict(env.body))
+
+
+def checked_decode(payload: bytes, max_bytes: int = MAX_PAYLOAD_BYTES) -> Envelope:
+    """`decode` in plain Python, check by check: the reference the compiled decoder must agree with."""
     if len(payload) > max_bytes:
         raise Rejected(Drop.OVERSIZE, f"{len(payload)} bytes > {max_bytes}")
     try:
@@ -242,6 +269,60 @@ def decode(payload: bytes, max_bytes: int = MAX_PAYLOAD_BYTES) -> Envelope:
         raise Rejected(Drop.UNKNOWN_TYPE, type_)
     spec.check(body)
     return Envelope(type_, src, seq, float(t_sim), t_pub, body)
+
+
+_FLOAT_MAX = sys.float_info.max
+_asdict = msgspec.structs.asdict
+
+
+def _integer(lo: float | None, hi: float | None) -> Any:
+    """An int field (no bool: msgspec refuses it, as `_check_number` does) inside [lo, hi]."""
+    bounds = {**({"ge": math.ceil(lo)} if lo is not None else {}), **({"le": math.floor(hi)} if hi is not None else {})}
+    return Annotated[int, msgspec.Meta(**bounds)] if bounds else int
+
+
+def _number(lo: float | None, hi: float | None) -> Any:
+    """A float-or-int field (`_check_number`'s rule: no bool, no NaN or ±inf, inside [lo, hi]); ints stay ints,
+    as the reference leaves them."""
+    finite = msgspec.Meta(ge=-_FLOAT_MAX if lo is None else max(lo, -_FLOAT_MAX),  # finite bounds refuse NaN, ±inf
+                          le=_FLOAT_MAX if hi is None else min(hi, _FLOAT_MAX))
+    return Union[Annotated[float, finite], _integer(lo, hi)]  # noqa: UP007 (built at run time)
+
+
+def _field_type(spec: Field) -> Any:
+    return {
+        "float": lambda: _number(spec.lo, spec.hi), "int": lambda: _integer(spec.lo, spec.hi), "str": lambda: str,
+        "floats": lambda: list[_number(spec.lo, spec.hi)], "ints": lambda: list[_integer(spec.lo, spec.hi)],
+        "strs": lambda: list[str], "map": lambda: dict[str, _number(spec.lo, spec.hi)],
+    }[spec.kind]()
+
+
+def _compilable(spec: MessageType) -> bool:
+    """Whether the compiled decoder can take this type exactly: every field required (its body holds just what
+    came) and none of kind ``any`` (free content, which only the reference inspects)."""
+    return all(f.required and f.kind != "any" for f in spec.fields.values())
+
+
+@functools.cache
+def _compiled() -> tuple[msgspec.msgpack.Decoder, dict[type, str]]:
+    """One msgspec decoder for every compilable registered type, tagged by the envelope's ``type``; rebuilt when a
+    type is registered. Unknown fields are refused, so what it accepts the reference accepts as well, with the
+    same values (tests/unit/test_fuzz_wire.py holds it to that)."""
+    structs = {}
+    for spec in _TYPES.values():
+        if not _compilable(spec):
+            continue
+        body = msgspec.defstruct(f"{spec.name}/body", [(n, _field_type(f)) for n, f in spec.fields.items()],
+                                 forbid_unknown_fields=True)
+        structs[msgspec.defstruct(
+            f"{spec.name}/envelope",
+            [("v", Literal[SCHEMA_VERSION]), ("src", str), ("seq", _integer(0, None)),
+             ("t_sim", Annotated[float, msgspec.Meta(ge=-_FLOAT_MAX, le=_FLOAT_MAX)]),
+             ("t_pub", _integer(0, _T_PUB_MAX)), ("body", body)],
+            tag_field="type", tag=spec.name, forbid_unknown_fields=True)] = spec.name
+    if not structs:  # nothing registered yet: a decoder that refuses everything sends all to the reference
+        structs[msgspec.defstruct("none/envelope", [], tag_field="type", tag="")] = ""
+    return msgspec.msgpack.Decoder(Union[tuple(structs)]), {s: n for s, n in structs.items()}  # noqa: UP007
 
 
 @dataclass

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from array import array
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -9,7 +10,7 @@ import numpy as np
 _DELAY_WINDOW = 2048  # delays kept per link for the percentiles
 
 
-@dataclass
+@dataclass(slots=True)
 class LinkStats:
     """One incoming link (delay = when the value became usable − sender's t_pub)."""
 
@@ -18,7 +19,8 @@ class LinkStats:
     duplicated: int = 0
     reordered: int = 0
     max_seq: int = -1
-    delays_ms: np.ndarray = field(default_factory=lambda: np.zeros(_DELAY_WINDOW))
+    # a ring of the last delays; a stdlib array, since storing one Python float in it costs a fraction of numpy's
+    delays_ms: array = field(default_factory=lambda: array("d", bytes(8 * _DELAY_WINDOW)))
     n_delays: int = 0
 
     def observe(self, seq: int, delay_ms: float) -> None:
@@ -34,7 +36,7 @@ class LinkStats:
         self.n_delays += 1
 
     def percentiles(self) -> tuple[float, float, float]:
-        d = self.delays_ms[: min(self.n_delays, _DELAY_WINDOW)]
+        d = np.frombuffer(self.delays_ms, dtype=float)[: min(self.n_delays, _DELAY_WINDOW)]
         if d.size == 0:
             return (0.0, 0.0, 0.0)
         p50, p99 = np.percentile(d, [50, 99])

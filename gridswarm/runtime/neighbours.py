@@ -28,6 +28,7 @@ from gridswarm.state_board import parse_entry
 from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, DropCounter, Rejected
 
 Values = tuple[float, ...]
+_TAKE = Seq.TAKE
 
 
 class NeighbourTable:
@@ -76,6 +77,7 @@ class NeighbourTable:
         self.received = 0
         self._listeners = {j: [int(r) for r in np.flatnonzero(self.listens[:, j])] for j in self.neighbours}
         self.links = {(r, j): LinkStats() for j, rs in self._listeners.items() for r in rs}
+        self._links_of = {j: [self.links[(r, j)] for r in rs] for j, rs in self._listeners.items()}
         self._by_seq: dict[int, dict[int, Values]] = {j: {} for j in self.neighbours}
         self._latest: dict[int, tuple[int, Values]] = {}
         self._heard_ns: dict[int, int] = {}
@@ -84,7 +86,8 @@ class NeighbourTable:
         self._chosen: dict[tuple[int, int], tuple[int, Values]] = {}
         self._forgotten: set[int] = set()
         self._sources: dict[str, str] = {}  # key expression → source agent
-        self._cond = threading.Condition()
+        self._lock = threading.RLock()
+        self._cond = threading.Condition(self._lock)
         self._waiting = 0  # agent-loop threads inside inputs_at: only then is a notify worth its cost
         self._u = {f: np.zeros((1, n_all)) for f in self.fields}
         self._heard = np.zeros(n_all, dtype=bool)
@@ -94,38 +97,45 @@ class NeighbourTable:
         recv_ns = time.time_ns()
         source = self._sources.get(key_expr)
         if source is None:
-            parts = split_key(key_expr)
-            source = parts[1] if parts else key_expr
-            if len(self._sources) < 4 * len(self.ids) + 64:  # bounded: a flood of odd keys cannot grow it
-                self._sources[key_expr] = source
+            source = self._source_of(key_expr)
         # decoding is pure: done outside the lock, so the agent loop is never held up by it
+        batch = None
         try:
             if source not in self.column:
                 raise Rejected(Drop.UNKNOWN_SOURCE, key_expr)
             env = authentic(payload, mac, source, self.credentials, self.max_bytes)
             if env.type == self.expected_type:
                 body = env.body
-                entries = [(source, tuple([float(body[f]) for f in self.fields]))]
+                values = tuple([float(body[f]) for f in self.fields])
             elif env.type == self.batch_type and source in self.batches:
-                entries = unbatch(env.body, self.fields, self.batches[source])
+                batch = unbatch(env.body, self.fields, self.batches[source])
             else:
                 raise Rejected(Drop.UNKNOWN_TYPE, f"{env.type} on a {self.expected_type} channel")
         except Rejected as exc:
-            with self._cond:
+            with self._lock:
                 self.drops.count(source, exc.reason, exc.detail)
             return
-        with self._cond:
+        with self._lock:  # the bare lock (C), not the condition's Python-level context manager
             verdict = self.window.admit(source, env.seq)
-            if isinstance(verdict, Drop):
-                self.drops.count(source, verdict, f"seq {env.seq}, newest {self.window.newest(source)}")
-                return
-            if verdict is Seq.RESTART:
-                self._forget_values(agent for agent, _ in entries)
-            for agent, values in entries:
+            if verdict is not _TAKE:
+                if isinstance(verdict, Drop):
+                    self.drops.count(source, verdict, f"seq {env.seq}, newest {self.window.newest(source)}")
+                    return
+                self._forget_values([source] if batch is None else [agent for agent, _ in batch])
+            for agent, vals in ((source, values),) if batch is None else batch:
                 if agent in self.neighbour_ids:  # others are legitimate, just not listened to
-                    self._store(self.column[agent], env.seq, env.t_sim, env.t_pub, values, recv_ns)
+                    self._store(self.column[agent], env.seq, env.t_sim, env.t_pub, vals, recv_ns)
             if self._waiting:
                 self._cond.notify_all()
+
+    def _source_of(self, key_expr: str) -> str:
+        """The sending agent a key expression names (remembered, up to a bound: a flood of odd keys cannot grow
+        the table)."""
+        parts = split_key(key_expr)
+        source = parts[1] if parts else key_expr
+        if len(self._sources) < 4 * len(self.ids) + 64:
+            self._sources[key_expr] = source
+        return source
 
     def _forget_values(self, agents: Iterable[str]) -> None:
         """What these senders said before their stream moved (`Seq.RESTART`): none of it is newer any more."""
@@ -147,14 +157,15 @@ class NeighbourTable:
         past[seq] = values
         if len(past) > self.history:
             del past[min(past)]
-        if self._latest.get(j, (-1,))[0] < seq:
+        latest = self._latest.get(j)
+        if latest is None or latest[0] < seq:
             self._latest[j] = (seq, values)
             self._heard_ns[j] = recv_ns
         self.received += 1
         transport_ms = (recv_ns - t_pub) / 1e6
         if self.impair is None:
-            for r in self._listeners[j]:
-                self.links[(r, j)].observe(seq, transport_ms)
+            for link in self._links_of[j]:
+                link.observe(seq, transport_ms)
             return
         self._store_impaired(j, seq, t_sim, values, recv_ns, transport_ms)
 

@@ -39,6 +39,9 @@ class Seq(StrEnum):
     RESTART = "restart"  # the sender's stream moved (unsigned): forget what it said before, take this
 
 
+_TAKE = Seq.TAKE  # a module constant: reading an enum member off its class costs a lookup per message
+
+
 def judge(seq: int, newest: int, held: int, signed: bool, horizon: int | None = None) -> tuple[Drop | Seq, int, int]:
     """The verdict on ``seq`` from a sender whose newest taken seq is ``newest`` and whose last seq outside the
     window was ``held`` (`NOTHING` for none), with the new (newest, held). ``horizon``: the highest seq a genuine
@@ -66,6 +69,11 @@ class SeqWindow:
         self._held: dict[str, int] = {}
 
     def admit(self, source: str, seq: int, horizon: int | None = None) -> Drop | Seq:
+        newest = self._newest.get(source, NOTHING)
+        if horizon is None and NOTHING < newest < seq <= newest + REPLAY_WINDOW:
+            # the sender's next seq, nearly every message: what `judge` says of it, without building its tuple
+            self._newest[source] = seq
+            return _TAKE
         verdict, self._newest[source], self._held[source] = judge(
             seq, self._newest.get(source, NOTHING), self._held.get(source, NOTHING), self.signed, horizon)
         return verdict

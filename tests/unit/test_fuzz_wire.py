@@ -1,6 +1,7 @@
 """The wire decoder fuzzed (10 000 generated cases in all): random bytes, truncated and mutated msgpack, deep
 nesting, huge arrays, wrong types, NaN/inf, extreme values. Whatever arrives, `decode` returns an `Envelope` or
-raises `Rejected` — nothing else."""
+raises `Rejected` — nothing else; and what its compiled decoder accepts, the plain-Python reference accepts
+with the very same values."""
 
 from __future__ import annotations
 
@@ -13,8 +14,19 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from gridswarm.agents.kuramoto import STATE
+from gridswarm.batch import batch_type
 from gridswarm.runtime.neighbours import NeighbourTable
-from gridswarm.wire import Envelope, Rejected, decode, encode
+from gridswarm.wire import (
+    Envelope,
+    Field,
+    MessageType,
+    Rejected,
+    checked_decode,
+    compiled_decode,
+    decode,
+    encode,
+    register,
+)
 
 pytestmark = pytest.mark.timeout(300)
 # The quick subset (``pytest -m "not swarm"``) runs a fifth of each fuzz's cases; the full suite runs them all.
@@ -89,3 +101,51 @@ def test_the_neighbour_table_never_raises(payload: bytes, key: str) -> None:
     table = NeighbourTable(["kuramoto/1", "kuramoto/2"], [1], ["phase"], STATE.name, "state")
     table.on_sample(key, payload)
     assert table.received + table.drops.total() <= 1
+
+
+# every field kind the compiled decoder takes, with bounds, beside the two types agents exchange most
+KINDS = register(MessageType("test.kinds", {
+    "x": Field("float", lo=-1.0, hi=2.5), "n": Field("int", lo=0, hi=9), "s": Field("str"),
+    "xs": Field("floats", lo=0.0), "ns": Field("ints", hi=3), "ss": Field("strs"), "m": Field("map", lo=-5.0),
+}))
+GOOD_BODIES = {
+    STATE.name: {"phase": 1.0, "omega": 2.0},
+    batch_type(STATE).name: {"ids": ["kuramoto/1", "kuramoto/2"], "phase": [1.0, 2.0], "omega": [0.5, 0.7]},
+    KINDS.name: {"x": 0.5, "n": 3, "s": "a", "xs": [0.0, 1.5], "ns": [1, 2], "ss": ["p"], "m": {"k": 1.0}},
+}
+field_names = st.sampled_from(sorted({f for b in GOOD_BODIES.values() for f in b} | {"extra"}))
+
+
+@cases(3000)
+@given(st.sampled_from(sorted(GOOD_BODIES)),
+       st.dictionaries(st.sampled_from(["v", "type", "src", "seq", "t_sim", "t_pub", "extra"]), values, max_size=2),
+       st.dictionaries(field_names, values | st.lists(scalars, max_size=3), max_size=3), st.booleans())
+def test_the_compiled_decoder_accepts_only_what_the_reference_does(type_: str, envelope: dict, body: dict,
+                                                                  drop: bool) -> None:
+    msg = {**GOOD, "type": type_, "body": {**GOOD_BODIES[type_], **body}, **envelope}
+    if drop and body:  # a field missing instead of replaced
+        msg["body"].pop(next(iter(body)), None)
+    try:
+        payload = msgpack.packb(msg, use_bin_type=True)
+    except (OverflowError, ValueError, TypeError):
+        return
+    fast = compiled_decode(payload)
+    if fast is None:
+        return  # the reference alone decides: nothing to compare
+    reference = checked_decode(payload)  # raises if the compiled decoder let through what the reference refuses
+    assert fast == reference
+    assert [type(v) for v in fast.body.values()] == [type(v) for v in reference.body.values()]
+    assert type(fast.t_sim) is float and fast.t_sim == reference.t_sim
+
+
+def test_genuine_messages_take_the_compiled_path() -> None:
+    """What senders write is decoded without the Python checks (else the fast path would be dead code)."""
+    for type_, body in GOOD_BODIES.items():
+        payload = encode(type_, "kuramoto/1", 7, 0.07, body)
+        assert compiled_decode(payload) == checked_decode(payload) == decode(payload)
+    unusual = msgpack.packb({**GOOD, "extra": {1: 2}})  # refused by both: msgpack's strict map keys
+    assert compiled_decode(unusual) is None
+    with pytest.raises(Rejected):
+        decode(unusual)
+    extra = msgpack.packb({**GOOD, "note": "hi"})  # an unknown field: the reference takes it, the compiled one not
+    assert compiled_decode(extra) is None and decode(extra).body == GOOD["body"]
