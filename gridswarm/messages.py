@@ -35,6 +35,16 @@ CLOCK = MessageType(
     "A replay's position as simulated time (t_sim), published by `gridswarm replay --zenoh --clock`.",
 )
 EVENT = MessageType("coord.event", {"name": Field("str"), "refs": Field("map")}, "A timeline event.")
+PACE = MessageType(
+    "coord.pace",
+    {
+        "late": Field("int", lo=0, doc="agents whose newest states went out more than a step after they were due"),
+        "agents": Field("int", lo=0, doc="agents held to the schedule (the lost and the restarting are not)"),
+        "worst_lag_s": Field("float", lo=0.0, doc="the largest of those delays, s of wall time"),
+        "max_lag_s": Field("float", lo=0.0, doc="timing.max_lag_s: at this delay the run stops"),
+    },
+    "Real time, once a second while agents fall behind their schedule (and once when they are back on it).",
+)
 STATUS = MessageType(
     "coord.status",
     {
@@ -110,4 +120,4 @@ RESUME = MessageType(
     "A restarted process rejoins a running run: its checkpoint and its neighbours' values from the board.",
 )
 
-register_all([RUN, TICK, REF, CLOCK, EVENT, STATUS, AGENT_STATUS, LINKS, RECORDER_STATUS, CHECKPOINT, RESUME])
+register_all([RUN, TICK, REF, CLOCK, EVENT, PACE, STATUS, AGENT_STATUS, LINKS, RECORDER_STATUS, CHECKPOINT, RESUME])

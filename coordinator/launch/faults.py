@@ -95,8 +95,9 @@ class SimTime:
         # started before the coordinator (peer mode: its rendezvous), it must not sit out Zenoh's 1 s back-off
         conf.insert_json5("connect/retry", json.dumps({"period_init_ms": 50, "period_max_ms": 250}))
         self.session = zenoh.open(conf)
+        self._pace: dict[str, Any] | None = None  # the newest coord.pace not yet taken by `pace`
         self._subs = [self.session.declare_subscriber(coord_key(scenario.run.name, ch), self._on_coord)
-                      for ch in ("run", "tick")]
+                      for ch in ("run", "tick", "pace")]
 
     def _on_coord(self, sample: zenoh.Sample) -> None:
         from gridswarm import messages
@@ -112,6 +113,13 @@ class SimTime:
             self._t_tick = max(self._t_tick or 0.0, env.t_sim)
         elif env.type == messages.RUN.name and env.body.get("mode") == "realtime" and self._epoch is None:
             self._epoch = (env.body["epoch_ns"] / 1e9, float(env.body["speed"]))
+        elif env.type == messages.PACE.name:
+            self._pace = env.body
+
+    def pace(self) -> dict[str, Any] | None:
+        """The newest ``coord.pace`` body since the last call (real time falling behind, or back on schedule)."""
+        pace, self._pace = self._pace, None
+        return pace
 
     def now(self) -> float | None:
         """Simulated s, or None before the run has started."""
@@ -145,8 +153,13 @@ class Faults:
     def start(self, watch: bool = False) -> None:
         """Before the coordinator starts: the observer must hear its announcement. ``watch``: open it even without
         a schedule, for whoever shows the run's progress (not on a real network, where it cannot hear)."""
-        if self.plan or (watch and self.swarm.scenario.net.mode != "real"):
-            self.time = SimTime(self.swarm.scenario)
+        scenario = self.swarm.scenario
+        if self.plan or ((watch or scenario.mode == "realtime") and scenario.net.mode != "real"):
+            self.time = SimTime(scenario)  # real time: also to say live when the swarm falls behind
+
+    def pace(self) -> dict[str, Any] | None:
+        """The coordinator's newest word on the real-time pace, once (see `SimTime.pace`)."""
+        return self.time.pace() if self.time is not None else None
 
     def now(self) -> float | None:
         """Simulated s as the observer last heard it; None before the run started or without an observer."""

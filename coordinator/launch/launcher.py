@@ -164,6 +164,8 @@ class Swarm:
             self.faults.poll()  # scheduled faults that are due
             if self.on_time is not None and (t := self.faults.now()) is not None:
                 self.on_time(t)
+            if (pace := self.faults.pace()) is not None:
+                print(pace_line(pace), file=sys.stderr, flush=True)
             for child in list(waited):
                 code = child.proc.poll()
                 if code is not None and code != 0:
@@ -235,6 +237,14 @@ class Swarm:
             wait_all(alive, GRACE_S)
         for c in self.children:
             c.log.close()
+
+
+def pace_line(pace: dict[str, Any]) -> str:
+    """One line, live, on how a real-time swarm keeps its schedule (a ``coord.pace`` body)."""
+    if not pace["late"]:
+        return "real time caught up: every agent publishes on schedule again"
+    return (f"real time is slipping: {pace['late']} of {pace['agents']} agents publish more than a step late, the "
+            f"worst {pace['worst_lag_s']:.2f} s (the run stops at timing.max_lag_s = {pace['max_lag_s']:g} s)")
 
 
 def with_new_credentials(scenario: Scenario, path: Path) -> Scenario:

@@ -95,7 +95,7 @@ class Admission:
                 keys[key(run, a, "checkpoint")] = _Key(a, frozenset({messages.CHECKPOINT.name}), MAX_PAYLOAD_BYTES,
                                                        False)
         coordinator = {"run": messages.RUN, "ref": messages.REF, "event": messages.EVENT, "status": messages.STATUS,
-                       "resume": messages.RESUME}
+                       "resume": messages.RESUME, "pace": messages.PACE}
         for ch, mt in coordinator.items():
             limit = MAX_PAYLOAD_BYTES if mt is messages.RESUME else _capped(mt, n)
             keys[coord_key(run, ch)] = _Key(COORDINATOR, frozenset({mt.name}), limit, False)

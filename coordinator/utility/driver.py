@@ -45,7 +45,7 @@ from gridswarm.timeline import refs_at, step_refs
 
 REALTIME_LEAD_S = 0.5  # the epoch is announced this far ahead so every agent starts on time
 ABORT_REPORTS_S = 2.0  # after an abort, this long at most for the agents' last ("failed") closing reports
-CHANNELS = ("run", "tick", "ref", "event", "status")  # the coordinator's own, and "resume" with restarts
+CHANNELS = ("run", "tick", "ref", "event", "status", "pace")  # the coordinator's own, and "resume" with restarts
 
 
 def _sample_args(sample: zenoh.Sample) -> tuple[str, bytes, bytes | None]:
@@ -75,6 +75,7 @@ class Coordinator:
         self.wall_s = 0.0
         self._t_open = time.monotonic()
         self._epoch_s: float | None = None  # real time: the announced epoch, from which the lag is watched
+        self._pace_said: tuple[float, bool] = (0.0, False)  # when the last coord.pace went out, and if it said late
 
     def __enter__(self) -> Coordinator:
         s, run = self.session, self.run
@@ -264,10 +265,26 @@ class Coordinator:
         lag = self.intake.published_lag(self._epoch_s, run.dt / run.speed)
         excused = {*self.losses.lost_ids(), *self.restarts.restarting()}
         held = np.array([a not in excused for a in self.agents], dtype=bool)
+        self._say_pace(lag, held, run.dt / run.speed, lag_s)
         late = held & (lag > lag_s)
         if late.any():  # the worst lag named is of those held to the schedule, never of an excused agent
             raise FellBehindError([a for a, x in zip(self.agents, late, strict=True) if x], len(self.agents),
                                   float(lag[late].max()), lag_s)
+
+    def _say_pace(self, lag: np.ndarray, held: np.ndarray, period_s: float, lag_s: float) -> None:
+        """Real time: a ``coord.pace`` once a second while agents publish more than a step late, and once when they
+        are all back on time — so a launcher, a viewer or a recording shows the slip as it happens, long before
+        ``timing.max_lag_s`` stops the run."""
+        now = time.monotonic()
+        late = held & (lag > period_s)
+        said_at, said_late = self._pace_said
+        if not (late.any() and now - said_at >= 1.0) and not (said_late and not late.any()):
+            return
+        self._pace_said = (now, bool(late.any()))
+        worst = float(lag[late].max()) if late.any() else 0.0
+        k = max(0, int((time.time() - (self._epoch_s or 0.0)) / period_s))
+        self.outbox.put("pace", messages.PACE.name, k, k * self.scenario.run.dt,
+                        {"late": int(late.sum()), "agents": int(held.sum()), "worst_lag_s": worst, "max_lag_s": lag_s})
 
     def gather(self) -> None:
         """Until every agent's closing report is in (or it is lost)."""

@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 import pytest
+from mcap.reader import make_reader
 from support import SCENARIOS, gridswarm, processes_mentioning, summary
 
 pytestmark = pytest.mark.timeout(120)
@@ -58,6 +59,14 @@ def test_a_realtime_swarm_run_anyway_is_stopped_when_it_falls_behind(tmp_path: P
     lines = [ln for ln in proc.stderr.splitlines() if ln.startswith(("warning:", "error:"))]
     assert lines[0].startswith("warning: this machine cannot carry the swarm") and len(lines) == 2, proc.stderr
     assert lines[1].startswith("error: run aborted: real time fell behind:") and "shard hosts" in lines[1], lines
+    # said live, before the stop: the coordinator's coord.pace, once a second, printed by the launcher
+    said = proc.stderr.splitlines()
+    slipping = [i for i, ln in enumerate(said) if ln.startswith("real time is slipping: ")]
+    assert slipping and slipping[0] < said.index(lines[1]), proc.stderr
+    assert " of 32 agents publish more than a step late" in said[slipping[0]], said[slipping[0]]
+    with (out / "run.mcap").open("rb") as f:  # and recorded, for whoever replays the run
+        topics = [c.topic for _, c, _ in make_reader(f).iter_messages()]
+    assert sum(t.endswith("/coord/pace") for t in topics) >= 1
     result = summary(out)
     assert result["state"] == "failed" and result["reason"].startswith("real time fell behind")
     assert len(result["agents"]) == 32 and sum(a["steps"] > 0 for a in result["agents"]) > 0
