@@ -274,8 +274,8 @@ class Agent:
 
     def _publish_links(self, seq: int, t_sim: float) -> None:
         for ch, table in self.tables.items():
-            for row, a in enumerate(self.ids):
-                self._put(a, "links", messages.LINKS.name, seq, t_sim, {**table.link_report(row), "channel": ch})
+            for a, links in zip(self.ids, table.link_reports(), strict=True):
+                self._put(a, "links", messages.LINKS.name, seq, t_sim, {**links, "channel": ch})
 
     def _advance(self, tick: Tick, wait_s: float) -> None:
         """One step: inputs of step k−1 (waiting up to ``wait_s`` for them), the model, the states of step k."""

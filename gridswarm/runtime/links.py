@@ -22,6 +22,7 @@ class LinkStats:
     # a ring of the last delays; a stdlib array, since storing one Python float in it costs a fraction of numpy's
     delays_ms: array = field(default_factory=lambda: array("d", bytes(8 * _DELAY_WINDOW)))
     n_delays: int = 0
+    _pct: tuple[int, tuple[float, float, float]] = (-1, (0.0, 0.0, 0.0))  # (n_delays then, percentiles)
 
     def observe(self, seq: int, delay_ms: float) -> None:
         self.received += 1
@@ -36,6 +37,13 @@ class LinkStats:
         self.n_delays += 1
 
     def percentiles(self) -> tuple[float, float, float]:
+        """p50, p99 and max of the kept delays, ms; computed once per new delay (co-hosted agents share a link's
+        statistics, and each reports them)."""
+        if self._pct[0] != self.n_delays:
+            self._pct = (self.n_delays, self._percentiles())
+        return self._pct[1]
+
+    def _percentiles(self) -> tuple[float, float, float]:
         d = np.frombuffer(self.delays_ms, dtype=float)[: min(self.n_delays, _DELAY_WINDOW)]
         if d.size == 0:
             return (0.0, 0.0, 0.0)

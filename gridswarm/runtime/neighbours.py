@@ -13,6 +13,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Iterable, Mapping, Sequence
+from itertools import compress
 from typing import Any
 
 import numpy as np
@@ -76,13 +77,21 @@ class NeighbourTable:
         self.window = SeqWindow(signed=credentials is not None)
         self.received = 0
         self._listeners = {j: [int(r) for r in np.flatnonzero(self.listens[:, j])] for j in self.neighbours}
-        self.links = {(r, j): LinkStats() for j, rs in self._listeners.items() for r in rs}
-        self._links_of = {j: [self.links[(r, j)] for r in rs] for j, rs in self._listeners.items()}
+        # unimpaired, every agent of this process hears a sender's message at the same moment, so its link from
+        # that sender has the same statistics for all of them: one object per sender, shared — a shard host of n
+        # agents observes a message once, not n times. Impaired, each link has its own fate, and its own object.
+        shared = {j: LinkStats() for j in self._listeners} if self.impair is None else None
+        self.links = {(r, j): shared[j] if shared is not None else LinkStats()
+                      for j, rs in self._listeners.items() for r in rs}
+        self._links_of = {j: [shared[j]] if shared is not None else [self.links[(r, j)] for r in rs]
+                          for j, rs in self._listeners.items()}  # every distinct statistics object of sender j
         self._by_seq: dict[int, dict[int, Values]] = {j: {} for j in self.neighbours}
         self._latest: dict[int, tuple[int, Values]] = {}
         self._heard_ns: dict[int, int] = {}
         # impaired: per (row, column) the usable messages seq → (usable at step, visible at ns, values)
-        self._usable: dict[tuple[int, int], dict[int, tuple[int, int, Values]]] = {p: {} for p in self.links}
+        self._usable: dict[tuple[int, int], dict[int, tuple[int, int, Values]]] = (
+            {p: {} for p in self.links} if self.impair is not None else {})
+        self._sources_of_row = [[int(j) for j in np.flatnonzero(row)] for row in self.listens]
         self._chosen: dict[tuple[int, int], tuple[int, Values]] = {}
         self._forgotten: set[int] = set()
         self._sources: dict[str, str] = {}  # key expression → source agent
@@ -150,8 +159,8 @@ class NeighbourTable:
     def _store(self, j: int, seq: int, t_sim: float, t_pub: int, values: Values, recv_ns: int) -> None:
         past = self._by_seq[j]
         if seq in past:
-            for r in self._listeners[j]:
-                self.links[(r, j)].duplicated += 1
+            for link in self._links_of[j]:
+                link.duplicated += 1
             self.drops.count(self.ids[j], Drop.DUPLICATE, f"seq {seq}")
             return
         past[seq] = values
@@ -295,7 +304,26 @@ class NeighbourTable:
         with self._cond:
             return {self.ids[j]: (seq, (now - self._heard_ns[j]) / 1e9) for j, (seq, _) in self._latest.items()}
 
+    def link_reports(self) -> list[dict[str, list]]:
+        """Incoming links of every agent of the process, in row order, from one snapshot. Unimpaired, the rows
+        share each sender's statistics, so the columns are read once for all of them and each row takes its own
+        senders from them (a shard host of 250 agents at N = 1 000: 30 ms, not 300)."""
+        if self.impair is not None:
+            return [self.link_report(row) for row in range(self.listens.shape[0])]
+        with self._lock:
+            order = sorted(self._listeners, key=lambda j: self.ids[j])  # reports list senders by agent id
+            stats = [self.links[(self._listeners[j][0], j)] for j in order]
+            pct = [s.percentiles() for s in stats]
+            columns = {
+                "src": [self.ids[j] for j in order], "received": [s.received for s in stats],
+                "lost": [s.lost for s in stats], "duplicated": [s.duplicated for s in stats],
+                "reordered": [s.reordered for s in stats], "delay_p50_ms": [p[0] for p in pct],
+                "delay_p99_ms": [p[1] for p in pct], "delay_max_ms": [p[2] for p in pct],
+            }
+        listened = self.listens[:, order].tolist() if order else [[] for _ in range(self.listens.shape[0])]
+        return [{k: list(compress(v, row)) for k, v in columns.items()} for row in listened]
+
     def link_report(self, row: int = 0) -> dict[str, list]:
         """Incoming links of the process's ``row``-th agent."""
         with self._cond:
-            return report({self.ids[j]: s for (r, j), s in self.links.items() if r == row})
+            return report({self.ids[j]: self.links[(row, j)] for j in self._sources_of_row[row]})

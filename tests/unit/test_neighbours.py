@@ -76,3 +76,19 @@ def test_spoofed_source_and_foreign_batches_are_rejected() -> None:
     t.on_sample(_key("kuramoto/1"), encode(bt, "kuramoto/1", 0, 0.0, batch_body(IDS[:3], fields)))
     u, heard = t.inputs_at(0, timeout_s=1)
     assert heard[0].tolist() == [False, True, True, False, False, False] and u["phase"][0, 2] == 0.3
+
+
+def test_a_shard_hosts_link_reports_equal_each_rows_own() -> None:
+    """`link_reports` (one snapshot for every row, columns read once) says for each row what `link_report` says."""
+    ids = [f"kuramoto/{i}" for i in range(1, 7)]
+    listens = np.array([[False, True, True, False, True, True], [True, False, False, True, True, True]])
+    table = NeighbourTable(ids, listens, ["phase"], STATE.name, "state", rows=[0, 1])
+    for seq in (0, 1, 3, 3, 2):  # a gap, a duplicate, a late one
+        for src in ("kuramoto/3", "kuramoto/5", "kuramoto/6"):
+            table.on_sample(f"gs/r/{src}/state", encode(STATE.name, src, seq, seq * 0.01, {"phase": 1.0, "omega": 1.0}))
+    reports = table.link_reports()
+    assert reports == [table.link_report(0), table.link_report(1)]
+    assert reports[0]["src"] == ["kuramoto/2", "kuramoto/3", "kuramoto/5", "kuramoto/6"]
+    assert reports[1]["src"] == ["kuramoto/1", "kuramoto/4", "kuramoto/5", "kuramoto/6"]
+    assert reports[0]["received"] == [0, 4, 4, 4] and reports[0]["duplicated"] == [0, 1, 1, 1]
+    assert reports[0]["reordered"] == [0, 1, 1, 1] and reports[0]["lost"] == [0, 0, 0, 0]
