@@ -98,3 +98,18 @@ def test_realtime_quick() -> None:
     assert per_dt["keep_up_n"]["drained"] in (4, 8)
     if small["drained"]["late_mean"] > 0:
         assert small["ratio_late"] == pytest.approx(small["gridswarm"]["late_mean"] / small["drained"]["late_mean"])
+
+
+@pytest.mark.timeout(200)
+def test_realtime_shards_quick() -> None:
+    proc = run("realtime_shards.py", "--quick", "--json", timeout_s=180)
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    rows = {(r["n"], r["per_process"]): r for r in report["rows"]}
+    assert set(rows) == {(4, 1), (16, 8)}
+    assert all("failed" not in r for r in rows.values()), rows
+    assert rows[(4, 1)]["processes"] == 4 and rows[(16, 8)]["processes"] == 2  # 8 agents share each host's clock
+    for r in rows.values():
+        assert 0 <= r["late_mean"] <= r["late_worst"] <= 1 and r["steps"] == 40 and r["peak_rss_mb"] > 0
+    kept = [r["n"] for r in rows.values() if r["late_mean"] <= 0.01]
+    assert report["shards_keep_up_n"] == max((n for n in kept if n == 16), default=None)
