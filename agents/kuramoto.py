@@ -91,10 +91,7 @@ class KuramotoFamily(Family[KuramotoSettings]):
         listens = adjacency(params.n, params.graph, params.edges)
         return Population(
             ids=tuple(agent_id(self.name, i + 1) for i in range(params.n)),
-            params={
-                "omega": omega,
-                "weight": listens.astype(float),
-            },
+            params={"omega": omega},  # the weights a_ij are the graph's 0/1: the listens mask itself
             x0=phase0,
             listens={"state": listens},
             settings=KuramotoSettings(coupling=params.coupling),
@@ -104,9 +101,11 @@ class KuramotoFamily(Family[KuramotoSettings]):
         self, x: Array, u: Inputs, mask: Mapping[str, Array], refs: Mapping[str, float], p: Mapping[str, Array],
         settings: KuramotoSettings, t: float, dt: float,
     ) -> Array:
-        n_total = p["weight"].shape[1]
+        # a_ij ∈ {0, 1}: the mask (listens, and heard) is the weight matrix — no (N, N) float copy of the graph,
+        # which at N = 10 000 was 800 MB in every process
+        n_total = mask["state"].shape[1]
         k = refs.get("K", settings.coupling)
-        return rk4_step(x, u["state"]["phase"], p["weight"] * mask["state"], p["omega"], k / n_total, dt)
+        return rk4_step(x, u["state"]["phase"], mask["state"], p["omega"], k / n_total, dt)
 
     def fields(self, x: Array, p: Mapping[str, Array]) -> Published:
         return {"state": {"phase": x, "omega": p["omega"]}}
