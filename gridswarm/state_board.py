@@ -110,8 +110,10 @@ class BoardInbox:
         self._cond = threading.Condition()
         # link statistics, vectorized over columns: a board brings every neighbour's value at once
         self._received = np.zeros(n_all, dtype=np.int64)
-        self._lost = np.zeros(n_all, dtype=np.int64)
-        self._max_seq = np.full(n_all, -1, dtype=np.int64)
+        self._first = np.full(n_all, -1, dtype=np.int64)  # the step of each column's first fresh value, and last
+        self._last = np.full(n_all, -1, dtype=np.int64)
+        self._unseen = self._columns.copy()  # listened columns without a fresh value yet
+        self._newest = -1  # the newest board's step
         self._delays_ms = np.zeros((_WINDOW, self._heard.size), dtype=np.float32)
         self._delay_rows = 0
         self._names = np.array(self.ids, dtype=object)
@@ -129,21 +131,33 @@ class BoardInbox:
             return
         fresh = (seq == k - 1) & self._columns
         with self._cond:
-            if k - 1 in self._boards:
-                return  # a repeated tick (the coordinator re-sends one when an agent is lost or back)
+            if k - 1 <= self._newest:
+                return  # a repeated tick (the coordinator re-sends one when an agent is lost or back), or older
+            self._newest = k - 1
             self._boards[k - 1] = ({f: v[None, :].copy() for f, v in values.items()}, fresh)
             for old in [s for s in self._boards if s < k - _KEEP]:
                 del self._boards[old]
-            self.received += int(fresh.sum())
-            new = fresh & (seq > self._max_seq)
-            gap = np.where(new & (self._max_seq >= 0), seq - self._max_seq - 1, 0)
-            self._lost += gap
-            self._max_seq = np.where(new, seq, self._max_seq)
+            # boards come in step order, so a column's fresh values are steps first…last, and what it lost is
+            # the rest of that range (`_lost`), with nothing to count per board
+            got = int(fresh.sum())
+            self.received += got
             self._received += fresh
+            self._last[fresh] = k - 1
+            if self._unseen.any():
+                first = fresh & self._unseen
+                self._first[first] = k - 1
+                self._unseen &= ~first
             h = self._heard
-            self._delays_ms[self._delay_rows % _WINDOW] = np.where(fresh[h], (recv_ns - t_pub[h]) / 1e6, np.nan)
+            row = self._delays_ms[self._delay_rows % _WINDOW]
+            row[:] = (recv_ns - t_pub[h]) / 1e6
+            if got < h.size:
+                row[~fresh[h]] = np.nan
             self._delay_rows += 1
             self._cond.notify_all()
+
+    def _lost(self) -> np.ndarray:
+        """Per column: steps between its first and last fresh value that brought none."""
+        return np.where(self._received > 0, self._last - self._first + 1 - self._received, 0)
 
     def forget(self, agents: Sequence[str]) -> None:
         """Lost agents: no longer coupled (their seq on the board stops at their last step anyway)."""
@@ -174,7 +188,7 @@ class BoardInbox:
             return {
                 "src": self._names[cols].tolist(),
                 "received": self._received[cols].tolist(),
-                "lost": self._lost[cols].tolist(),
+                "lost": self._lost()[cols].tolist(),
                 "duplicated": [0] * cols.size,  # one board per step: a duplicated tick is ignored whole
                 "reordered": [0] * cols.size,
                 **{k: v[cols].tolist() for k, v in stats.items()},
@@ -190,8 +204,27 @@ class BoardInbox:
         seen = np.isfinite(d).any(axis=0) if d.size else np.zeros(self._heard.size, dtype=bool)
         if seen.any():
             d = d[:, seen]
-            p50, p99 = np.nanpercentile(d, [50, 99], axis=0)
+            p50, p99 = nan_percentiles(d, (50, 99))
             for k, v in zip(stats, (p50, p99, np.nanmax(d, axis=0)), strict=True):
                 stats[k][self._heard[seen]] = v
         self._stats = (self._delay_rows, stats)
         return stats
+
+
+def nan_percentiles(d: np.ndarray, qs: Sequence[float]) -> list[np.ndarray]:
+    """``np.nanpercentile(d, q, axis=0)`` for each q (numpy's default 'linear' method, the same floats) of a 2-D
+    array whose every column has a finite value — in a few whole-array operations, where numpy's own loops over
+    the columns in Python (≈ 9 ms a link report at N = 64, in every agent at once)."""
+    s = np.sort(d, axis=0)  # NaN sorts last
+    n = np.isfinite(d).sum(axis=0)
+    cols = np.arange(d.shape[1])
+    out = []
+    for q in qs:
+        q = q / 100
+        virtual = (n - 1) * q  # numpy's index for 'linear', computed as numpy does
+        below = np.floor(virtual).astype(np.intp)
+        gamma = virtual - below
+        a, b = s[np.clip(below, 0, n - 1), cols], s[np.clip(below + 1, 0, n - 1), cols]
+        diff = b - a
+        out.append(np.where(gamma >= 0.5, b - diff * (1 - gamma), a + diff * gamma))  # numpy's _lerp
+    return out

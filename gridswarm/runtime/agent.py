@@ -131,6 +131,7 @@ class Agent:
             self.pubs[(self.ids[0], "checkpoint")] = s.declare_publisher(checkpoint, congestion_control=congestion)
             self._declared.append(s.declare_subscriber(coord_key(run, "resume"), self._on_resume))
         self._declared += list(self.pubs.values())
+        self._pub_keys = {ac: str(pub.key_expr) for ac, pub in self.pubs.items()}  # once, not per message
         self.membership = Membership(s, run, self.ids, expected_participants(self.scenario),
                                      on_leave=self._on_leave)
         return self
@@ -230,7 +231,7 @@ class Agent:
         pub = self.pubs[(agent, channel)]
         payload = encode(type_, agent, seq, t_sim, body)
         pub.put(payload, attachment=self._mac(agent, payload))
-        self.published[str(pub.key_expr)] += 1
+        self.published[self._pub_keys[(agent, channel)]] += 1
         self.carried[agent] += 1
 
     def _mac(self, agent: str, payload: bytes) -> bytes | None:

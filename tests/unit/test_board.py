@@ -76,3 +76,23 @@ def test_a_board_of_10000_agents_passes_the_agents_tick_limit_and_nothing_else_d
         decode(tick)  # what every other message is held to
     body = decode(tick, tick_max_bytes(n, {"state": ("phase",)})).body
     assert np.array_equal(parse_entry(body["board"]["state"], n, ["phase"])[2]["phase"], phases)
+
+
+def test_link_statistics_count_what_each_column_lost_and_ignore_repeated_ticks() -> None:
+    inbox = _inbox(DropCounter())
+    for k, seq in [(1, [0, 0, 0, 0]), (2, [1, 0, 1, 1]), (3, [2, 0, 2, 2]), (4, [3, 3, 3, 3]), (4, [3, 3, 3, 3])]:
+        inbox.on_board(k, board_entry(np.array(seq), np.zeros(4), {"x": np.zeros(4)}), recv_ns=1_000_000 * k)
+    report = inbox.link_report(0)  # a/1 sent nothing fresh for steps 1 and 2; tick 4 came twice
+    assert report["received"] == [2, 4] and report["lost"] == [2, 0] and inbox.received == 6
+
+
+def test_delay_percentiles_are_numpys_to_the_last_bit() -> None:
+    from gridswarm.state_board import nan_percentiles
+
+    rng = np.random.default_rng(3)
+    for shape in [(256, 63), (7, 5), (1, 4), (2, 3)]:
+        d = rng.random(shape).astype(np.float32).astype(float) * 10
+        d[rng.random(shape) < 0.3] = np.nan
+        d[rng.integers(0, shape[0])] = rng.random(shape[1])  # every column has a value
+        assert all(np.array_equal(ours, numpys) for ours, numpys in
+                   zip(nan_percentiles(d, (50, 99)), np.nanpercentile(d, [50, 99], axis=0), strict=True))

@@ -154,3 +154,37 @@ def test_unsigned_a_forged_seq_far_ahead_moves_nothing() -> None:
     got.on_state(*state("kuramoto/3", 3, phase=3.0))  # inside the window, but no agent has tick 3 yet
     assert got.dropped() == {"seq_jump": 2} and "kuramoto/3" in got.late()
     assert got.taken()["kuramoto/2"] == (2, 1)
+
+
+def test_a_burst_taken_at_once_counts_and_orders_as_one_state_at_a_time() -> None:
+    """Samples queue where they arrive and are taken in together by the first reader: an agent's two states of
+    one burst apply in order, bad ones are counted, the barrier is woken once when the queue could complete it."""
+    got, woken = intake()
+    got.expect(1)
+    got.on_state(*state("kuramoto/1", 1, phase=0.1))
+    got.on_state(*state("kuramoto/1", 2, phase=0.2))  # ahead of the barrier: a seq jump
+    got.on_state(*state("kuramoto/2", 0, phase=0.3))
+    got.on_state(*state("kuramoto/2", 1, phase=0.4))  # the same agent later in the burst: taken after its step 0
+    got.on_state(key(RUN, "kuramoto/3", "state"), b"\xc1garbage", None)
+    got.on_state(*state("kuramoto/9", 1))  # no agent of this run
+    assert woken.count == 1  # six samples queued for six awaited states
+    assert not got.complete() and got.late() == IDS[2:]
+    assert got.latest()["state"]["phase"][:2].tolist() == [0.1, 0.4]
+    assert got.dropped() == {"seq_jump": 1, "malformed": 1, "unknown_source": 1}
+    for a in IDS[2:]:
+        got.on_state(*state(a, 1))
+    assert got.complete() and woken.count == 2 and got.taken()["kuramoto/2"] == (2, 1)
+
+
+def test_a_queue_nobody_reads_is_taken_in_where_it_fills() -> None:
+    """Real time between the driver's looks: the sample that fills the queue takes it in on its own thread (with
+    the states of one agent in order, and the completed barrier woken — nobody else announced it)."""
+    got, woken = intake()
+    got.expect(1)
+    got.excuse(IDS[1:])
+    for _ in range(4 * len(IDS) + 256):  # one awaited state, then repeats: the wake-up came with the first
+        got.on_state(*state("kuramoto/1", 1))
+    assert woken.count == 1
+    got.expect(2)
+    got.on_state(*state("kuramoto/1", 2))
+    assert woken.count == 2 and got.dropped() == {"duplicate": 4 * len(IDS) + 255}
