@@ -112,7 +112,7 @@ class BoardInbox:
         self._received = np.zeros(n_all, dtype=np.int64)
         self._first = np.full(n_all, -1, dtype=np.int64)  # the step of each column's first fresh value, and last
         self._last = np.full(n_all, -1, dtype=np.int64)
-        self._unseen = self._columns.copy()  # listened columns without a fresh value yet
+        self._unseen: np.ndarray | None = self._columns.copy()  # listened columns with no fresh value yet, if any
         self._newest = -1  # the newest board's step
         self._delays_ms = np.zeros((_WINDOW, self._heard.size), dtype=np.float32)
         self._delay_rows = 0
@@ -143,10 +143,11 @@ class BoardInbox:
             self.received += got
             self._received += fresh
             self._last[fresh] = k - 1
-            if self._unseen.any():
+            if self._unseen is not None:
                 first = fresh & self._unseen
                 self._first[first] = k - 1
                 self._unseen &= ~first
+                self._unseen = self._unseen if self._unseen.any() else None
             h = self._heard
             row = self._delays_ms[self._delay_rows % _WINDOW]
             row[:] = (recv_ns - t_pub[h]) / 1e6
