@@ -65,6 +65,7 @@ class NeighbourTable:
         self.neighbours = [int(j) for j in np.flatnonzero(self.listens.any(axis=0))]
         self.neighbour_ids = {self.ids[j] for j in self.neighbours}
         self.fields = list(fields)
+        self._field = self.fields[0] if len(self.fields) == 1 else None  # the common one-field channel, unlooped
         self.expected_type = expected_type
         self.batch_type = expected_type + BATCH_SUFFIX
         self.channel = channel
@@ -115,7 +116,7 @@ class NeighbourTable:
             env = authentic(payload, mac, source, self.credentials, self.max_bytes)
             if env.type == self.expected_type:
                 body = env.body
-                values = tuple([float(body[f]) for f in self.fields])
+                values = (float(body[self._field]),) if self._field else tuple([float(body[f]) for f in self.fields])
             elif env.type == self.batch_type and source in self.batches:
                 batch = unbatch(env.body, self.fields, self.batches[source])
             else:
