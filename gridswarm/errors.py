@@ -54,10 +54,13 @@ class UnknownFamilyError(UsageError):
 class MissingAgentsError(GridswarmError):
     """The coordinator (or an agent) waited for participants that never showed up."""
 
-    def __init__(self, what: str, missing: Iterable[str], timeout_s: float) -> None:
+    def __init__(self, what: str, missing: Iterable[str], timeout_s: float, processes: Iterable[str] = ()) -> None:
+        """``processes``: the shard hosts (and bridges) among the missing, by name, whose one token never came."""
         self.missing = sorted(missing)
         shown = ", ".join(self.missing[:12]) + (" …" if len(self.missing) > 12 else "")
-        super().__init__(f"{what}: {len(self.missing)} missing after {timeout_s:g} s: {shown}")
+        hosts = sorted(processes)
+        of = f" (in the processes {', '.join(hosts[:6])}{' …' if len(hosts) > 6 else ''})" if hosts else ""
+        super().__init__(f"{what}: {len(self.missing)} missing after {timeout_s:g} s{of}: {shown}")
 
 
 class StepTimeoutError(GridswarmError):

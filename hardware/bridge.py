@@ -28,8 +28,7 @@ from gridswarm.config.scenario import Scenario
 from gridswarm.errors import GridswarmError
 from gridswarm.hardware.led_board import Board
 from gridswarm.hardware.protocol import N_LED, Mode, Param, Report
-from gridswarm.names import alive_key, ready_key
-from gridswarm.participants import Membership, expected_participants
+from gridswarm.participants import Membership, SpeaksFor, expected_participants
 from gridswarm.runtime.agent import Agent
 from gridswarm.security.auth import transport_login
 
@@ -76,10 +75,12 @@ def board_values(refs: Mapping[str, float], sim_per_board_s: float = SIM_PER_BOA
 
 
 class BoardMembership(Membership):
-    """Membership whose tokens are withdrawn while the board is unplugged and declared again when it is back."""
+    """Membership whose tokens are withdrawn while the board is unplugged and declared again when it is back
+    (one pair for the board when the plan has it as a bridge, else one per LED: every watcher sees all four go)."""
 
-    def __init__(self, session: zenoh.Session, run: str, me: Sequence[str], expected: Sequence[str]) -> None:
-        super().__init__(session, run, me, expected)
+    def __init__(self, session: zenoh.Session, run: str, me: Sequence[str], expected: Sequence[str],
+                 groups: SpeaksFor) -> None:
+        super().__init__(session, run, me, expected, groups=groups)
         self._lock = threading.Lock()
         self._joined = False
         self._live = True
@@ -89,7 +90,7 @@ class BoardMembership(Membership):
         with self._lock:
             self._joined = True
             if not self._live:
-                self._undeclare()
+                self.withdraw()
 
     def set_live(self, live: bool) -> None:
         with self._lock:
@@ -98,17 +99,10 @@ class BoardMembership(Membership):
             self._live = live
             if not self._joined:
                 return
-            if not live:
-                self._undeclare()
-                return
-            liveliness = self.session.liveliness()
-            self._tokens += [liveliness.declare_token(k(self.run, a)) for k in (alive_key, ready_key)
-                             for a in self.mine]
-
-    def _undeclare(self) -> None:
-        for token in reversed(self._tokens):
-            token.undeclare()
-        self._tokens.clear()
+            if live:
+                self.restore()
+            else:
+                self.withdraw()
 
 
 class BoardAgent(Agent):
@@ -153,7 +147,8 @@ class BoardAgent(Agent):
     def __enter__(self) -> BoardAgent:
         super().__enter__()
         self.membership.close()  # the runtime's plain one: replaced by one that follows the port
-        self.membership = BoardMembership(self.session, self.run, self.ids, expected_participants(self.scenario))
+        self.membership = BoardMembership(self.session, self.run, self.ids, expected_participants(self.scenario),
+                                          self.speaks_for)
         self.membership.set_live(self.board.link.connected)
         self.board.link_listeners.append(self.membership.set_live)
         return self

@@ -40,7 +40,7 @@ from gridswarm.coordinator.record.mcap_writer import McapRecorder, RecorderWrite
 from gridswarm.coordinator.record.metadata import run_metadata, scenario_attachment
 from gridswarm.messages import RECORDER_STATUS
 from gridswarm.names import COORDINATOR, RECORDER, key, run_keys, split_key
-from gridswarm.participants import Membership, expected_participants, join_timeout
+from gridswarm.participants import Membership, expected_participants, join_timeout, speaks_for
 from gridswarm.security.auth import credentials_of, mac_of, transport_login
 from gridswarm.security.seqwindow import Seq
 from gridswarm.wire import Drop, Envelope, Rejected, encode
@@ -72,7 +72,8 @@ class RecorderNode:
             lambda s: self.inbox.put((str(s.key_expr), s.payload.to_bytes(), mac_of(s), time.time_ns())),
         )
         expected = expected_participants(self.scenario)
-        self.membership = Membership(self.session, self.scenario.run.name, RECORDER, expected)
+        self.membership = Membership(self.session, self.scenario.run.name, RECORDER, expected,
+                                     groups=speaks_for(self.scenario))
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -65,6 +65,7 @@ class Coordinator:
         impair = impairment(scenario, self.family, self.pop)
         self.exchange = exchange_of(scenario, impair is not None and impair.active)
         plan = ProcessPlan.of(scenario, self.agents)
+        self.speaks_for = plan.login_groups()  # whose liveliness token stands for whom
         self.wake = Wakeup()
         self.intake = Intake(self.agents, self.family.channels, plan.batches(), self.credentials, self.wake.notify)
         self.restarts = Restarts(scenario, self.family, self.pop, plan, self.intake, self.exchange, self.wake.notify)
@@ -88,8 +89,9 @@ class Coordinator:
         channels = [*CHANNELS, *(["resume"] if self.restarts.active else [])]
         self.outbox = Outbox(s, run, channels, self.credentials, refs_at(self.scenario, 0.0))
         expected = expected_participants(self.scenario)
-        self.membership = Membership(s, run, COORDINATOR, expected, self.losses.on_leave, self.losses.on_join)
-        self.ready = Presence(s, run, expected, "ready", on_join=self.restarts.on_ready)
+        self.membership = Membership(s, run, COORDINATOR, expected, self.losses.on_leave, self.losses.on_join,
+                                     self.speaks_for)
+        self.ready = Presence(s, run, expected, "ready", on_join=self.restarts.on_ready, groups=self.speaks_for)
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -69,6 +69,7 @@ class Agent:
         self.drops = DropCounter(log=lambda s: _log(f"[{', '.join(self.ids)}] {s}"))
         plan = ProcessPlan.of(scenario, self.pop.ids)
         batches = plan.batches()
+        self.speaks_for = plan.login_groups()  # whose liveliness token stands for whom
         self.batch = plan.batches_of(self.ids)
         impair = impairment(scenario, self.family, self.pop)
         self.credentials = credentials_of(scenario)
@@ -131,8 +132,8 @@ class Agent:
             self.pubs[(self.ids[0], "checkpoint")] = s.declare_publisher(checkpoint, congestion_control=congestion)
             self._declared.append(s.declare_subscriber(coord_key(run, "resume"), self._on_resume))
         self._declared += list(self.pubs.values())
-        self.membership = Membership(s, run, self.ids, expected_participants(self.scenario),
-                                     on_leave=self._on_leave)
+        self.membership = Membership(s, run, self.ids, expected_participants(self.scenario), on_leave=self._on_leave,
+                                     groups=self.speaks_for)
         return self
 
     def __exit__(self, *exc: object) -> None:
