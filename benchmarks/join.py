@@ -55,15 +55,20 @@ def one_join(agents: int, hosts: int) -> dict[str, Any]:
         found = READY.search((out / "logs" / "coordinator.log").read_text(errors="replace"))
     if found is None or summary["state"] != "done":
         raise RuntimeError(f"the run did not end done ({summary['state']}: {summary.get('reason', '')})")
-    return {"agents": int(found[1]), "hosts": math.ceil(agents / per), "ready_s": float(found[2]),
+    import gridswarm
+
+    return {"gridswarm": str(Path(gridswarm.__file__).parent.parent), "agents": int(found[1]),
+            "hosts": math.ceil(agents / per), "ready_s": float(found[2]),
             "total_s": round(total_s, 2), "peak_rss_mb": round(sampler.peak_rss / 2**20),
             "peak_processes": sampler.peak_processes}
 
 
 def measured(python: str, agents: int, hosts: int) -> dict[str, Any]:
     """`one_join` in a child interpreter (its own checkout's gridswarm), as a JSON line."""
-    done = subprocess.run([python, str(Path(__file__).resolve()), "--one", "--agents", str(agents),
-                           "--hosts", str(hosts)], capture_output=True, text=True, timeout=1200, check=False)
+    with tempfile.TemporaryDirectory(prefix="gs-join-cwd-") as cwd:  # no checkout on the children's sys.path
+        done = subprocess.run([python, str(Path(__file__).resolve()), "--one", "--agents", str(agents),
+                               "--hosts", str(hosts)], capture_output=True, text=True, timeout=1200, check=False,
+                              cwd=cwd)
     lines = [ln for ln in done.stdout.splitlines() if ln.startswith("{")]
     if done.returncode != 0 or not lines:
         return {"error": (done.stderr.strip().splitlines() or ["no output"])[-1][:300]}
@@ -88,9 +93,11 @@ def main() -> None:
     for side, python in sides.items():
         print(f"{side}: {agents} agents in {hosts} shard hosts …", file=sys.stderr, flush=True)
         report[side] = measured(python, agents, hosts)
-    rows = [(side, r.get("agents", agents), r.get("hosts", hosts), r.get("ready_s", "—"), r.get("total_s", "—"),
-             r.get("peak_rss_mb", "—"), r.get("error", "")) for side, r in report.items() if side in sides]
-    print(table(["side", "agents", "hosts", "ready after s", "launch s", "peak RSS MB (swarm)", "error"], rows))
+    rows = [(side, r.get("gridswarm", "—"), r.get("agents", agents), r.get("hosts", hosts), r.get("ready_s", "—"),
+             r.get("total_s", "—"), r.get("peak_rss_mb", "—"), r.get("error", "")[:90])
+            for side, r in report.items() if side in sides]
+    print(table(["side", "checkout", "agents", "hosts", "ready after s", "launch s", "peak RSS MB (swarm)", "error"],
+                rows))
     this, base = report["this tree"], report.get("baseline")
     if base and "ready_s" in base and "ready_s" in this:
         report["ratio"] = round(base["ready_s"] / this["ready_s"], 1)

@@ -1,6 +1,7 @@
 """The one place that owns names: Zenoh key expressions and Rerun entity paths.
 
-Keys follow docs/architecture.md §2: ``gs/<run>/<family>/<id>/<channel>``; liveliness ``gs/<run>/alive/<family>/<id>``.
+Keys follow docs/architecture.md §2: ``gs/<run>/<family>/<id>/<channel>``; liveliness ``gs/<run>/alive/<family>/<id>``
+(one token per process, named for its first agent: `gridswarm.participants`).
 An agent id is ``<family>/<index>`` (``tcl/17``), so a key is ``gs/<run>/<agent id>/<channel>``.
 """
 
@@ -79,7 +80,7 @@ def split_key(key_expr: str) -> tuple[str, str, str] | None:
 
 
 def token_agent(key_expr: str) -> str:
-    """Agent id from a liveliness key ``gs/<run>/<alive|ready>/<family>/<id>``."""
+    """The holder's id from a liveliness key ``gs/<run>/<alive|ready>/<family>/<id>`` (a process's first agent)."""
     parts = key_expr.split("/")
     return f"{parts[3]}/{parts[4]}"
 

@@ -107,8 +107,9 @@ def problems(scenario: Scenario, load: Load, budget: Budget = BUDGET, n_cores: i
     if need_mb > budget.memory_share * memory_mb:
         out.append(f"{load.processes} agent processes need ≈ {need_mb / 1024:.1f} GB, "
                    f"{budget.memory_share:.0%} of the {memory_mb / 1024:.1f} GB available is the limit")
-    # every peer links to every other and hears each one's tokens, all starting at once: measured, the join
-    # grows as the processes cubed (32 in 3.6 s; 64 not in 30 s)
+    # every peer links to every other and hears each one's tokens — one alive and one ready token per process,
+    # however many agents it carries (gridswarm.participants), so processes are the whole of it — all starting
+    # at once: measured, the join grows as the processes cubed (32 in 3.6 s; 64 not in 30 s)
     join_s = budget.join_s * (load.processes / budget.join_processes) ** 3 * 2 / n_cores
     join_timeout = scenario.timing.join_timeout_s
     if join_s > join_timeout / 2:  # half: the others on the machine

@@ -78,8 +78,7 @@ def engine(name: str, overrides: list[str] | None = None) -> Run:
 
 def _process_plan(n: int) -> list[str]:
     """Launch overrides for a population of ``n``: one process per TCL up to `PROCESSES`, shard hosts beyond —
-    with scenarios/ch3_scale.toml's timeouts, since thousands of liveliness tokens take a while to spread on two
-    cores."""
+    with scenarios/ch3_scale.toml's timeouts, generous for a loaded two-core machine."""
     if n <= PROCESSES:
         return []
     return [f"launch.agents_per_process={math.ceil(n / PROCESSES)}", "launch.batch=true",
