@@ -93,6 +93,7 @@ def main() -> None:
     for side, python in sides.items():
         print(f"{side}: {agents} agents in {hosts} shard hosts …", file=sys.stderr, flush=True)
         report[side] = measured(python, agents, hosts)
+        print(f"{side}: {json.dumps(report[side])}", file=sys.stderr, flush=True)  # kept should a later side hang
     rows = [(side, r.get("gridswarm", "—"), r.get("agents", agents), r.get("hosts", hosts), r.get("ready_s", "—"),
              r.get("total_s", "—"), r.get("peak_rss_mb", "—"), r.get("error", "")[:90])
             for side, r in report.items() if side in sides]
