@@ -132,6 +132,7 @@ class Agent:
             self.pubs[(self.ids[0], "checkpoint")] = s.declare_publisher(checkpoint, congestion_control=congestion)
             self._declared.append(s.declare_subscriber(coord_key(run, "resume"), self._on_resume))
         self._declared += list(self.pubs.values())
+        self._pub_keys = {ac: str(pub.key_expr) for ac, pub in self.pubs.items()}  # once, not per message
         self.membership = Membership(s, run, self.ids, expected_participants(self.scenario), on_leave=self._on_leave,
                                      groups=self.speaks_for)
         return self
@@ -231,7 +232,7 @@ class Agent:
         pub = self.pubs[(agent, channel)]
         payload = encode(type_, agent, seq, t_sim, body)
         pub.put(payload, attachment=self._mac(agent, payload))
-        self.published[str(pub.key_expr)] += 1
+        self.published[self._pub_keys[(agent, channel)]] += 1
         self.carried[agent] += 1
 
     def _mac(self, agent: str, payload: bytes) -> bytes | None:
@@ -275,8 +276,8 @@ class Agent:
 
     def _publish_links(self, seq: int, t_sim: float) -> None:
         for ch, table in self.tables.items():
-            for row, a in enumerate(self.ids):
-                self._put(a, "links", messages.LINKS.name, seq, t_sim, {**table.link_report(row), "channel": ch})
+            for a, links in zip(self.ids, table.link_reports(), strict=True):
+                self._put(a, "links", messages.LINKS.name, seq, t_sim, {**links, "channel": ch})
 
     def _advance(self, tick: Tick, wait_s: float) -> None:
         """One step: inputs of step k−1 (waiting up to ``wait_s`` for them), the model, the states of step k."""

@@ -13,6 +13,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Iterable, Mapping, Sequence
+from itertools import compress
 from typing import Any
 
 import numpy as np
@@ -28,6 +29,7 @@ from gridswarm.state_board import parse_entry
 from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, DropCounter, Rejected
 
 Values = tuple[float, ...]
+_TAKE = Seq.TAKE
 
 
 class NeighbourTable:
@@ -75,16 +77,26 @@ class NeighbourTable:
         self.window = SeqWindow(signed=credentials is not None)
         self.received = 0
         self._listeners = {j: [int(r) for r in np.flatnonzero(self.listens[:, j])] for j in self.neighbours}
-        self.links = {(r, j): LinkStats() for j, rs in self._listeners.items() for r in rs}
+        # unimpaired, every agent of this process hears a sender's message at the same moment, so its link from
+        # that sender has the same statistics for all of them: one object per sender, shared — a shard host of n
+        # agents observes a message once, not n times. Impaired, each link has its own fate, and its own object.
+        shared = {j: LinkStats() for j in self._listeners} if self.impair is None else None
+        self.links = {(r, j): shared[j] if shared is not None else LinkStats()
+                      for j, rs in self._listeners.items() for r in rs}
+        self._links_of = {j: [shared[j]] if shared is not None else [self.links[(r, j)] for r in rs]
+                          for j, rs in self._listeners.items()}  # every distinct statistics object of sender j
         self._by_seq: dict[int, dict[int, Values]] = {j: {} for j in self.neighbours}
         self._latest: dict[int, tuple[int, Values]] = {}
         self._heard_ns: dict[int, int] = {}
         # impaired: per (row, column) the usable messages seq → (usable at step, visible at ns, values)
-        self._usable: dict[tuple[int, int], dict[int, tuple[int, int, Values]]] = {p: {} for p in self.links}
+        self._usable: dict[tuple[int, int], dict[int, tuple[int, int, Values]]] = (
+            {p: {} for p in self.links} if self.impair is not None else {})
+        self._sources_of_row = [[int(j) for j in np.flatnonzero(row)] for row in self.listens]
         self._chosen: dict[tuple[int, int], tuple[int, Values]] = {}
         self._forgotten: set[int] = set()
         self._sources: dict[str, str] = {}  # key expression → source agent
-        self._cond = threading.Condition()
+        self._lock = threading.RLock()
+        self._cond = threading.Condition(self._lock)
         self._waiting = 0  # agent-loop threads inside inputs_at: only then is a notify worth its cost
         self._u = {f: np.zeros((1, n_all)) for f in self.fields}
         self._heard = np.zeros(n_all, dtype=bool)
@@ -94,38 +106,45 @@ class NeighbourTable:
         recv_ns = time.time_ns()
         source = self._sources.get(key_expr)
         if source is None:
-            parts = split_key(key_expr)
-            source = parts[1] if parts else key_expr
-            if len(self._sources) < 4 * len(self.ids) + 64:  # bounded: a flood of odd keys cannot grow it
-                self._sources[key_expr] = source
+            source = self._source_of(key_expr)
         # decoding is pure: done outside the lock, so the agent loop is never held up by it
+        batch = None
         try:
             if source not in self.column:
                 raise Rejected(Drop.UNKNOWN_SOURCE, key_expr)
             env = authentic(payload, mac, source, self.credentials, self.max_bytes)
             if env.type == self.expected_type:
                 body = env.body
-                entries = [(source, tuple([float(body[f]) for f in self.fields]))]
+                values = tuple([float(body[f]) for f in self.fields])
             elif env.type == self.batch_type and source in self.batches:
-                entries = unbatch(env.body, self.fields, self.batches[source])
+                batch = unbatch(env.body, self.fields, self.batches[source])
             else:
                 raise Rejected(Drop.UNKNOWN_TYPE, f"{env.type} on a {self.expected_type} channel")
         except Rejected as exc:
-            with self._cond:
+            with self._lock:
                 self.drops.count(source, exc.reason, exc.detail)
             return
-        with self._cond:
+        with self._lock:  # the bare lock (C), not the condition's Python-level context manager
             verdict = self.window.admit(source, env.seq)
-            if isinstance(verdict, Drop):
-                self.drops.count(source, verdict, f"seq {env.seq}, newest {self.window.newest(source)}")
-                return
-            if verdict is Seq.RESTART:
-                self._forget_values(agent for agent, _ in entries)
-            for agent, values in entries:
+            if verdict is not _TAKE:
+                if isinstance(verdict, Drop):
+                    self.drops.count(source, verdict, f"seq {env.seq}, newest {self.window.newest(source)}")
+                    return
+                self._forget_values([source] if batch is None else [agent for agent, _ in batch])
+            for agent, vals in ((source, values),) if batch is None else batch:
                 if agent in self.neighbour_ids:  # others are legitimate, just not listened to
-                    self._store(self.column[agent], env.seq, env.t_sim, env.t_pub, values, recv_ns)
+                    self._store(self.column[agent], env.seq, env.t_sim, env.t_pub, vals, recv_ns)
             if self._waiting:
                 self._cond.notify_all()
+
+    def _source_of(self, key_expr: str) -> str:
+        """The sending agent a key expression names (remembered, up to a bound: a flood of odd keys cannot grow
+        the table)."""
+        parts = split_key(key_expr)
+        source = parts[1] if parts else key_expr
+        if len(self._sources) < 4 * len(self.ids) + 64:
+            self._sources[key_expr] = source
+        return source
 
     def _forget_values(self, agents: Iterable[str]) -> None:
         """What these senders said before their stream moved (`Seq.RESTART`): none of it is newer any more."""
@@ -140,21 +159,22 @@ class NeighbourTable:
     def _store(self, j: int, seq: int, t_sim: float, t_pub: int, values: Values, recv_ns: int) -> None:
         past = self._by_seq[j]
         if seq in past:
-            for r in self._listeners[j]:
-                self.links[(r, j)].duplicated += 1
+            for link in self._links_of[j]:
+                link.duplicated += 1
             self.drops.count(self.ids[j], Drop.DUPLICATE, f"seq {seq}")
             return
         past[seq] = values
         if len(past) > self.history:
             del past[min(past)]
-        if self._latest.get(j, (-1,))[0] < seq:
+        latest = self._latest.get(j)
+        if latest is None or latest[0] < seq:
             self._latest[j] = (seq, values)
             self._heard_ns[j] = recv_ns
         self.received += 1
         transport_ms = (recv_ns - t_pub) / 1e6
         if self.impair is None:
-            for r in self._listeners[j]:
-                self.links[(r, j)].observe(seq, transport_ms)
+            for link in self._links_of[j]:
+                link.observe(seq, transport_ms)
             return
         self._store_impaired(j, seq, t_sim, values, recv_ns, transport_ms)
 
@@ -284,7 +304,26 @@ class NeighbourTable:
         with self._cond:
             return {self.ids[j]: (seq, (now - self._heard_ns[j]) / 1e9) for j, (seq, _) in self._latest.items()}
 
+    def link_reports(self) -> list[dict[str, list]]:
+        """Incoming links of every agent of the process, in row order, from one snapshot. Unimpaired, the rows
+        share each sender's statistics, so the columns are read once for all of them and each row takes its own
+        senders from them (a shard host of 250 agents at N = 1 000: 30 ms, not 300)."""
+        if self.impair is not None:
+            return [self.link_report(row) for row in range(self.listens.shape[0])]
+        with self._lock:
+            order = sorted(self._listeners, key=lambda j: self.ids[j])  # reports list senders by agent id
+            stats = [self.links[(self._listeners[j][0], j)] for j in order]
+            pct = [s.percentiles() for s in stats]
+            columns = {
+                "src": [self.ids[j] for j in order], "received": [s.received for s in stats],
+                "lost": [s.lost for s in stats], "duplicated": [s.duplicated for s in stats],
+                "reordered": [s.reordered for s in stats], "delay_p50_ms": [p[0] for p in pct],
+                "delay_p99_ms": [p[1] for p in pct], "delay_max_ms": [p[2] for p in pct],
+            }
+        listened = self.listens[:, order].tolist() if order else [[] for _ in range(self.listens.shape[0])]
+        return [{k: list(compress(v, row)) for k, v in columns.items()} for row in listened]
+
     def link_report(self, row: int = 0) -> dict[str, list]:
         """Incoming links of the process's ``row``-th agent."""
         with self._cond:
-            return report({self.ids[j]: s for (r, j), s in self.links.items() if r == row})
+            return report({self.ids[j]: self.links[(row, j)] for j in self._sources_of_row[row]})
