@@ -177,8 +177,9 @@ def register(message_type: MessageType) -> MessageType:
     existing = _TYPES.get(message_type.name)
     if existing is not None and existing != message_type:
         raise ValueError(f"message type {message_type.name!r} is already registered differently")
-    _TYPES[message_type.name] = message_type
-    _compiled.cache_clear()
+    if existing is None:  # a new type: the compiled decoder is built again (not for a repeat: batch_type repeats)
+        _TYPES[message_type.name] = message_type
+        _compiled.cache_clear()
     return message_type
 
 

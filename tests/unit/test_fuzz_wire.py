@@ -149,3 +149,17 @@ def test_genuine_messages_take_the_compiled_path() -> None:
         decode(unusual)
     extra = msgpack.packb({**GOOD, "note": "hi"})  # an unknown field: the reference takes it, the compiled one not
     assert compiled_decode(extra) is None and decode(extra).body == GOOD["body"]
+
+
+def test_registering_a_known_type_again_keeps_the_compiled_decoder() -> None:
+    """`batch_type` registers its type on every call (each published batch): that must not rebuild the decoder."""
+    decoder = _compiled_now()
+    batch_type(STATE)
+    register(KINDS)
+    assert _compiled_now() is decoder
+
+
+def _compiled_now() -> object:
+    from gridswarm import wire
+
+    return wire._compiled()[0]  # noqa: SLF001 (the cache is what is under test)
