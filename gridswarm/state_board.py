@@ -16,7 +16,7 @@ measured end to end) and ``values`` (field → float64).
 from __future__ import annotations
 
 import threading
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from typing import Any, Literal
 
 import numpy as np
@@ -179,9 +179,9 @@ class BoardInbox:
     def latest(self, stale_after_s: float | None = None) -> tuple[dict[str, np.ndarray], np.ndarray]:
         raise RuntimeError("the board exists only in lockstep")  # exchange_of never picks it in real time
 
-    def link_reports(self) -> list[dict[str, list]]:
-        """`link_report` of every row of the process, in row order."""
-        return [self.link_report(row) for row in range(self.listens.shape[0])]
+    def link_reports(self) -> Iterator[dict[str, list]]:
+        """`link_report` of every row of the process, in row order, one at a time (each is O(N))."""
+        return (self.link_report(row) for row in range(self.listens.shape[0]))
 
     def link_report(self, row: int = 0) -> dict[str, list]:
         """Incoming links of the process's ``row``-th agent, in the body of an ``agent.links`` message. On the board

@@ -52,12 +52,11 @@ def print_summary(summary: dict[str, Any], out: Path, console: Console | None = 
     for a in tail:
         row(a)
     console.print(table)
-    rec = summary.get("recorder", {})
-    missing = sum(rec.get("missing", {}).values())
-    console.print(
-        f"{len(agents)} agents, {len({a['pid'] for a in agents})} processes, {summary['duration_s']:.2f} s wall · "
-        f"recorded {rec.get('recorded', 0)} messages, {missing} missing → {out / 'run.mcap'}, {out / 'summary.json'}"
-    )
+    rec = summary.get("recorder")
+    recorded = (f"recorded {rec.get('recorded', 0)} messages, {sum(rec.get('missing', {}).values())} missing → "
+                f"{out / 'run.mcap'}, " if rec is not None else "not recorded (record.enabled = false) → ")
+    console.print(f"{len(agents)} agents, {len({a['pid'] for a in agents})} processes, {summary['duration_s']:.2f} s "
+                  f"wall · {recorded}{out / 'summary.json'}")
     late = late_share(summary)
     if late is not None and late[0] > KEEP_UP:
         console.print(

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from gridswarm.api.display import Display, progress
-from gridswarm.api.recording import Run, open_run
+from gridswarm.api.recording import RECORDING, Run, open_run
 from gridswarm.api.scenario import Scenario
 from gridswarm.config.scenario import Mode
 
@@ -70,4 +70,6 @@ def run(
             min(round(t / dt), steps), detail=f"t = {min(t, end):.4g} s{when}"))
     summary |= results(resolved, folder)
     save_summary(folder, summary)
+    if not resolved.record.enabled:  # nothing was recorded: the summary is the whole result
+        return Run(folder / RECORDING, keep)
     return open_run(folder, keep)

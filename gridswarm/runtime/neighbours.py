@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from itertools import compress
 from typing import Any
 
@@ -305,12 +305,13 @@ class NeighbourTable:
         with self._cond:
             return {self.ids[j]: (seq, (now - self._heard_ns[j]) / 1e9) for j, (seq, _) in self._latest.items()}
 
-    def link_reports(self) -> list[dict[str, list]]:
+    def link_reports(self) -> Iterator[dict[str, list]]:
         """Incoming links of every agent of the process, in row order, from one snapshot. Unimpaired, the rows
         share each sender's statistics, so the columns are read once for all of them and each row takes its own
         senders from them (a shard host of 250 agents at N = 1 000: 30 ms, not 300)."""
         if self.impair is not None:
-            return [self.link_report(row) for row in range(self.listens.shape[0])]
+            yield from (self.link_report(row) for row in range(self.listens.shape[0]))
+            return
         with self._lock:
             order = sorted(self._listeners, key=lambda j: self.ids[j])  # reports list senders by agent id
             stats = [self.links[(self._listeners[j][0], j)] for j in order]
@@ -322,7 +323,8 @@ class NeighbourTable:
                 "delay_p99_ms": [p[1] for p in pct], "delay_max_ms": [p[2] for p in pct],
             }
         listened = self.listens[:, order].tolist() if order else [[] for _ in range(self.listens.shape[0])]
-        return [{k: list(compress(v, row)) for k, v in columns.items()} for row in listened]
+        for row in listened:  # one at a time: 2 000 rows' reports at N = 10 000 held at once would be gigabytes
+            yield {k: list(compress(v, row)) for k, v in columns.items()}
 
     def link_report(self, row: int = 0) -> dict[str, list]:
         """Incoming links of the process's ``row``-th agent."""

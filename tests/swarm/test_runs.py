@@ -102,3 +102,15 @@ def test_shard_hosts_equal_the_engine(runs: dict[str, Path], tmp_path: Path, bat
     assert np.max(np.abs(_phases(out) - _phases(runs["engine"]))) <= 1e-12
     batches = sum(1 for m in iter_messages(out / "run.mcap") if m.envelope and m.envelope.type.endswith(".batch"))
     assert batches == (3 * 401 if batch else 0)
+
+
+def test_a_run_without_recording_ends_with_its_summary(tmp_path: Path) -> None:
+    """``record.enabled = false`` (as the benchmarks run): the summary is the result, and nothing claims a
+    recording that is not there."""
+    out = tmp_path / "run"
+    proc = gridswarm("run", str(SCENARIOS / "kuramoto.toml"), "--set", "kuramoto.n=3", "--set", "run.duration=0.3",
+                     "--set", "record.enabled=false", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert summary(out)["state"] == "done" and not (out / "run.mcap").exists()
+    said = " ".join(proc.stdout.split())
+    assert "not recorded (record.enabled = false)" in said and "run.mcap" not in said, proc.stdout

@@ -86,7 +86,7 @@ def test_a_shard_hosts_link_reports_equal_each_rows_own() -> None:
     for seq in (0, 1, 3, 3, 2):  # a gap, a duplicate, a late one
         for src in ("kuramoto/3", "kuramoto/5", "kuramoto/6"):
             table.on_sample(f"gs/r/{src}/state", encode(STATE.name, src, seq, seq * 0.01, {"phase": 1.0, "omega": 1.0}))
-    reports = table.link_reports()
+    reports = list(table.link_reports())
     assert reports == [table.link_report(0), table.link_report(1)]
     assert reports[0]["src"] == ["kuramoto/2", "kuramoto/3", "kuramoto/5", "kuramoto/6"]
     assert reports[1]["src"] == ["kuramoto/1", "kuramoto/4", "kuramoto/5", "kuramoto/6"]
