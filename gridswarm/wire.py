@@ -323,7 +323,7 @@ def _compiled() -> tuple[msgspec.msgpack.Decoder, dict[type, str]]:
             tag_field="type", tag=spec.name, forbid_unknown_fields=True)] = spec.name
     if not structs:  # nothing registered yet: a decoder that refuses everything sends all to the reference
         structs[msgspec.defstruct("none/envelope", [], tag_field="type", tag="")] = ""
-    return msgspec.msgpack.Decoder(Union[tuple(structs)]), {s: n for s, n in structs.items()}  # noqa: UP007
+    return msgspec.msgpack.Decoder(Union[tuple(structs)]), structs  # noqa: UP007
 
 
 @dataclass
