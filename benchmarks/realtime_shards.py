@@ -32,28 +32,29 @@ TIMEOUT_S = 300.0
 class Case:
     name: str
     scenario: Path
+    family: str  # the scenario's run.family: its size is ``<family>.n``
     n: int
     per_process: int
     overrides: tuple[str, ...]
     baseline: bool = False
 
     def all_overrides(self) -> list[str]:
-        family = "tcl" if "ch3" in self.scenario.name else "kuramoto"
         batch = ["launch.batch=true"] if self.per_process > 1 else ["launch.batch=false"]
-        return [f"{family}.n={self.n}", f"launch.agents_per_process={self.per_process}", *batch,
+        return [f"{self.family}.n={self.n}", f"launch.agents_per_process={self.per_process}", *batch,
                 "record.enabled=false", *self.overrides]
 
 
 KURAMOTO = HERE.parent / "scenarios" / "kuramoto.toml"
 TCL = HERE.parent / "scenarios" / "ch3_scale.toml"
 CASES = [
-    Case("kuramoto, 1 process each", KURAMOTO, 16, 1, ("run.dt=0.05", "run.duration=10.0"), baseline=True),
-    Case("kuramoto, 1 process each", KURAMOTO, 32, 1, ("run.dt=0.05", "run.duration=10.0"), baseline=True),
-    Case("kuramoto, 8 shard hosts", KURAMOTO, 256, 32, ("run.dt=0.05", "run.duration=10.0")),
-    Case("tcl (ch3_scale), 4 shard hosts", TCL, 1000, 250, ("run.duration=36000.0",)),
+    Case("kuramoto, 1 process each", KURAMOTO, "kuramoto", 16, 1, ("run.dt=0.05", "run.duration=10.0"), baseline=True),
+    Case("kuramoto, 1 process each", KURAMOTO, "kuramoto", 32, 1, ("run.dt=0.05", "run.duration=10.0"), baseline=True),
+    Case("kuramoto, 8 shard hosts", KURAMOTO, "kuramoto", 256, 32, ("run.dt=0.05", "run.duration=10.0")),
+    Case("tcl (ch3_scale), 4 shard hosts", TCL, "tcl", 1000, 250, ("run.duration=36000.0",)),
 ]
-QUICK = [Case("kuramoto, 1 process each", KURAMOTO, 4, 1, ("run.dt=0.05", "run.duration=2.0"), baseline=True),
-         Case("kuramoto, 2 shard hosts", KURAMOTO, 16, 8, ("run.dt=0.05", "run.duration=2.0"))]
+QUICK = [Case("kuramoto, 1 process each", KURAMOTO, "kuramoto", 4, 1, ("run.dt=0.05", "run.duration=2.0"),
+              baseline=True),
+         Case("kuramoto, 2 shard hosts", KURAMOTO, "kuramoto", 16, 8, ("run.dt=0.05", "run.duration=2.0"))]
 
 
 def run_case(case: Case) -> dict[str, Any]:
