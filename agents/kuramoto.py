@@ -23,7 +23,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from gridswarm.agents.integrate import rk4
 from gridswarm.circular import order_parameter
 from gridswarm.family import Array, Family, Inputs, Population, Published, Settings
-from gridswarm.graphs import adjacency
+from gridswarm.graphs import listens
 from gridswarm.names import agent_id
 from gridswarm.series import Series
 from gridswarm.wire import Field as WireField
@@ -60,9 +60,24 @@ class KuramotoParams(BaseModel):
         return self
 
 
-def derivative(phi: Array, u_phase: Array, weight: Array, omega: Array, k_over_n: float) -> Array:
-    """φ̇ for n rows; ``u_phase`` (1 or n, N) neighbour phases, ``weight`` (n, N) a_ij (0 where unheard)."""
-    return omega + k_over_n * (weight * np.sin(u_phase - phi[:, None])).sum(axis=1)
+BLOCK_ELEMENTS = 1 << 20  # of one (rows, N) temporary, 8 MB: a shard host of 2 000 rows at N = 10 000 would
+# otherwise hold (2 000 × 10 000) float temporaries of 160 MB each
+
+
+def derivative(phi: Array, u_phase: Array, weight: Array, omega: Array, k_over_n: float,
+               block: int = BLOCK_ELEMENTS) -> Array:
+    """φ̇ for n rows; ``u_phase`` (1 or n, N) neighbour phases, ``weight`` (n, N) a_ij (0 where unheard).
+
+    Taken a block of rows at a time (about ``block`` elements each): every row's sum is the same pairwise sum
+    over its own N terms whatever the block, so the result does not depend on how many rows a process holds."""
+    n, n_all = weight.shape
+    coupling = np.empty(n)
+    rows = max(1, block // max(n_all, 1))
+    own_rows = u_phase.shape[0] > 1  # impaired: each row has its own view of its neighbours
+    for a in range(0, n, rows):
+        b = slice(a, a + rows)
+        coupling[b] = (weight[b] * np.sin((u_phase[b] if own_rows else u_phase) - phi[b, None])).sum(axis=1)
+    return omega + k_over_n * coupling
 
 
 def rk4_step(phi: Array, u_phase: Array, weight: Array, omega: Array, k_over_n: float, dt: float) -> Array:
@@ -88,12 +103,11 @@ class KuramotoFamily(Family[KuramotoSettings]):
         rng = np.random.default_rng(scenario.run.seed)
         omega = rng.normal(params.omega_mean, params.omega_std, params.n)
         phase0 = rng.uniform(0.0, TWO_PI, params.n)
-        listens = adjacency(params.n, params.graph, params.edges)
         return Population(
             ids=tuple(agent_id(self.name, i + 1) for i in range(params.n)),
             params={"omega": omega},  # the weights a_ij are the graph's 0/1: the listens mask itself
             x0=phase0,
-            listens={"state": listens},
+            listens={"state": listens(params.n, params.graph, params.edges)},  # rows written on demand
             settings=KuramotoSettings(coupling=params.coupling),
         )
 

@@ -65,7 +65,7 @@ class Workload:
         k0 = pop.settings.coupling
         coupling = [step_refs(scenario, k).get("K", k0) for k in range(steps + 1)]
         return cls(n, steps, scenario.run.dt, pop.params["omega"], pop.x0,
-                   pop.listens["state"].astype(float), coupling), scenario
+                   pop.listens["state"].dense().astype(float), coupling), scenario
 
     def agent_args(self, hub: str, run: str, i: int) -> list[str]:
         """Command line of a floor agent taking row ``i`` (`_common.agent_parser`)."""

@@ -42,7 +42,7 @@ from gridswarm.wire import MAX_PAYLOAD_BYTES
 
 PER_PROCESS = [4, 8, 16, 32, 64, 128]
 SHARDED = [256, 1000, 3000, 10_000]
-SHARDS = 4  # shard hosts: each holds the whole N × N population, so fewer of them hold less
+SHARDS = 4  # shard hosts: each holds a base and its N/P rows of the N × N graph
 QUICK = {"per_process": [4], "sharded": [8], "shards": 2}
 RSS_PER_PROCESS_MB = 100.0  # one agent process (Python, numpy, zenoh): 99 MB measured at N = 64
 MEMORY_SHARE = 0.5  # of the memory available before a run, at most, for its swarm (the machine is shared)
@@ -127,13 +127,13 @@ def ladder(per_process: list[int], sharded: list[int], shards: int, max_processe
 
 def predicted_mb(last: dict[str, Any] | None, p: Point) -> float:
     """Peak RSS of the swarm at ``p``, extrapolated from the last measured row: every process holds a base
-    (interpreter, libraries) plus its copy of the N × N population (a_ij, adjacency), so
-    RSS ≈ P·base + (RSS' − P'·base)·(P/P')·(N/N')²."""
+    (interpreter, libraries) plus its own rows of the all-to-all graph, all of them together N × N, so
+    RSS ≈ P·base + (RSS' − P'·base)·(N/N')²."""
     base = RSS_PER_PROCESS_MB * (p.processes + 1)
     if last is None:
         return base
     last_base = RSS_PER_PROCESS_MB * last["processes"]
-    grown = max(0.0, last["lockstep"]["peak_rss_mb"] - last_base) * (p.processes + 1) / last["processes"]
+    grown = max(0.0, last["lockstep"]["peak_rss_mb"] - last_base)
     return SAFETY * (base + grown * (p.n / last["n"]) ** 2)
 
 
@@ -223,8 +223,8 @@ def growth(rows: list[dict[str, Any]], cpus: int) -> list[dict[str, Any]]:
         if a["lockstep"]["exchange"] != b["lockstep"]["exchange"]:
             why.append(f"exchange {a['lockstep']['exchange']} → {b['lockstep']['exchange']} ({b['launch']})")
         if b["agents_per_process"] > 1 and mem is not None and mem > 1.2:
-            why.append(f"memory ∝ N^{mem}: each of the {b['processes']} processes builds the whole N × N "
-                       "population (a_ij and the adjacency), not only its own rows")
+            why.append(f"memory ∝ N^{mem}: the {b['processes']} processes' rows of the all-to-all graph (and "
+                       "the masks of a step) are N × N together")
         jump = any(v is not None and v > 1.5 for v in (wall, mem))
         out.append({"from": a["n"], "to": b["n"], "alpha_lockstep_wall": wall, "alpha_memory": mem,
                     "jump": jump, "why": why or (["unexplained"] if jump else [])})
@@ -333,7 +333,7 @@ def print_report(rep: dict[str, Any]) -> None:
     for sk in rep["skipped"]:
         print(f"skipped: N={sk['n']} in {sk['processes']} processes: predicted peak {sk['predicted_mb'] / 1024:.1f} GB "
               f"> {100 * rep['memory_share']:.0f} % of the available memory ({sk['room_mb'] / 1024:.1f} GB); every "
-              "process holds the whole N × N population")
+              "the processes' rows of the all-to-all graph are N × N together")
     print(f"load average at the end: {rep['load_at_end']} on {rep['machine']['cpus']} CPUs; "
           f"plot {rep.get('png', '-')}, JSON {rep.get('json', '-')}")
 

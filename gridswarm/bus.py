@@ -1,7 +1,8 @@
 """Opening Zenoh sessions from a scenario's `BusConfig`, and closing them on every exit path.
 
-Default: peer mode on loopback with explicit endpoints and multicast scouting off. The coordinator (or the
-router) listens on the rendezvous endpoint; every other process connects there and learns the rest by gossip.
+Default: peer mode on loopback with explicit endpoints, multicast scouting and shared memory off. The
+coordinator (or the router) listens on the rendezvous endpoint; every other process connects there and learns
+the rest by gossip.
 ``open.return_conditions`` are relaxed so `zenoh.open` returns at once instead of waiting for scouted links;
 readiness is established explicitly with liveliness tokens (see `gridswarm.runtime.agent.join`).
 
@@ -78,6 +79,11 @@ def zenoh_config(
         "open/return_conditions/connect_scouted": False,
         "open/return_conditions/declares": False,
     }
+    if not bus.json5:
+        # Zenoh's shared-memory transport maps a 16 MB pool per process and every peer's pool it receives from;
+        # RSS counts each mapping, so at N = 10 000 in 5 hosts it was 45 MB of every host and 140 MB of the
+        # coordinator, while lockstep and real time measured no faster with it. A bus.json5 keeps Zenoh's default.
+        settings["transport/shared_memory/enabled"] = False
     if bus.lease_ms is not None:
         settings["transport/link/tx/lease"] = bus.lease_ms
     if mode != "router":

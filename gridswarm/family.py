@@ -29,6 +29,7 @@ from pydantic import BaseModel
 
 from gridswarm.batch import batch_type
 from gridswarm.errors import GridswarmError, UnknownAgentError, UnknownFamilyError
+from gridswarm.graphs import Dense, Listens
 from gridswarm.series import Series
 from gridswarm.wire import MessageType
 
@@ -69,19 +70,23 @@ class Tracking:
 class Population:
     """Everything the runners need about N agents of one family; row i is agent ``ids[i]``.
 
-    ``listens[channel][i, j]`` is True when agent i uses agent j's messages on that channel. ``params`` holds
-    what may differ from agent to agent (one row each); ``settings`` what the scenario fixes for all of them.
+    ``listens[channel]`` is a `gridswarm.graphs.Listens`: row i True at j when agent i uses agent j's messages on
+    that channel, written for the rows a process asks for (an (N, N) bool array given here is wrapped whole).
+    ``params`` holds what may differ from agent to agent (one row each); ``settings`` what the scenario fixes for
+    all of them.
     """
 
     ids: tuple[str, ...]
     params: Mapping[str, Array]  # each of shape (N, …)
     x0: Array  # (N, …) initial state
-    listens: Mapping[str, Array]  # channel → (N, N) bool
+    listens: Mapping[str, Listens]  # channel → who listens to whom, (N, N)
     settings: Settings = field(default_factory=Settings)
 
     def __post_init__(self) -> None:
         n = len(self.ids)
-        if self.x0.shape[0] != n or any(a.shape != (n, n) for a in self.listens.values()):
+        wrapped = {ch: a if isinstance(a, Listens) else Dense(np.asarray(a)) for ch, a in self.listens.items()}
+        object.__setattr__(self, "listens", wrapped)  # frozen: set once, here
+        if self.x0.shape[0] != n or any(a.shape != (n, n) for a in wrapped.values()):
             raise ValueError("population arrays do not match the number of ids")
         if any(v.shape[0] != n for v in self.params.values()):
             raise ValueError("every parameter needs one row per agent")
@@ -103,7 +108,11 @@ class Population:
 
     def in_neighbours(self, channel: str, rows: list[int]) -> list[int]:
         """Agents any of ``rows`` listens to on ``channel``."""
-        return [int(j) for j in np.flatnonzero(self.listens[channel][np.asarray(rows)].any(axis=0))]
+        return [int(j) for j in np.flatnonzero(self.listens[channel][rows].any(axis=0))]
+
+    def dense_listens(self) -> dict[str, Array]:
+        """Every channel's whole (N, N) matrix: the mask of a runner that steps all N rows at once."""
+        return {ch: a.dense() for ch, a in self.listens.items()}
 
 
 class Utility(Protocol):

@@ -27,6 +27,7 @@ from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, DropCounter, Rejected
 
 Exchange = Literal["mesh", "board"]
 _WINDOW = 256  # steps of delays kept for the link percentiles (float32, listened columns only: 10 MB at 10 000)
+_STATS_COLUMNS = 1024  # columns whose percentiles are taken at once (each column's alone: the same floats)
 _KEEP = 4  # boards kept: lockstep asks for k−1 right after tick k brought it
 
 
@@ -96,7 +97,7 @@ class BoardInbox:
         """``listens``: (n, N) bool rows of this process's agents; ``source``: who sends the board (counted as
         the source of a malformed one)."""
         self.ids = list(ids)
-        self.listens = listens.astype(bool)
+        self.listens = read_only(listens)
         self.fields = list(fields)
         self.channel = channel
         self.drops = drops
@@ -174,7 +175,10 @@ class BoardInbox:
             if not self._cond.wait_for(lambda: seq in self._boards, timeout_s):
                 raise StepTimeoutError(seq, [f"{self.source} (board)"], timeout_s)
             values, fresh = self._boards[seq]
-            return {f: v.copy() for f, v in values.items()}, self.listens & (fresh & self._live)[None, :]
+            usable = fresh & self._live
+            if usable[self._heard].all():  # every listened column fresh: the mask is the graph, no (n, N) copy
+                return {f: v.copy() for f, v in values.items()}, self.listens
+            return {f: v.copy() for f, v in values.items()}, self.listens & usable[None, :]
 
     def latest(self, stale_after_s: float | None = None) -> tuple[dict[str, np.ndarray], np.ndarray]:
         raise RuntimeError("the board exists only in lockstep")  # exchange_of never picks it in real time
@@ -205,15 +209,25 @@ class BoardInbox:
             return self._stats[1]
         n_all = self.listens.shape[1]
         stats = {k: np.zeros(n_all) for k in ("delay_p50_ms", "delay_p99_ms", "delay_max_ms")}
-        d = self._delays_ms[: min(self._delay_rows, _WINDOW)].astype(float)
-        seen = np.isfinite(d).any(axis=0) if d.size else np.zeros(self._heard.size, dtype=bool)
-        if seen.any():
-            d = d[:, seen]
-            p50, p99 = nan_percentiles(d, (50, 99))
-            for k, v in zip(stats, (p50, p99, np.nanmax(d, axis=0)), strict=True):
-                stats[k][self._heard[seen]] = v
+        window = self._delays_ms[: min(self._delay_rows, _WINDOW)]
+        for a in range(0, self._heard.size, _STATS_COLUMNS):  # a few columns at a time: the whole window in
+            d = window[:, a : a + _STATS_COLUMNS].astype(float)  # float64, sorted, would be 60 MB at N = 10 000
+            seen = np.isfinite(d).any(axis=0) if d.size else np.zeros(d.shape[1], dtype=bool)
+            if seen.any():
+                d = d[:, seen]
+                p50, p99 = nan_percentiles(d, (50, 99))
+                for k, v in zip(stats, (p50, p99, np.nanmax(d, axis=0)), strict=True):
+                    stats[k][self._heard[a : a + _STATS_COLUMNS][seen]] = v
         self._stats = (self._delay_rows, stats)
         return stats
+
+
+def read_only(listens: np.ndarray) -> np.ndarray:
+    """The (n, N) listens rows of a process as a read-only view, no copy (a shard host's rows at N = 10 000 are
+    20 MB): an inbox hands them out as the step's mask when every neighbour was heard, and no model may write it."""
+    view = np.asarray(listens, dtype=bool).view()
+    view.flags.writeable = False
+    return view
 
 
 def nan_percentiles(d: np.ndarray, qs: Sequence[float]) -> list[np.ndarray]:

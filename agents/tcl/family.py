@@ -45,6 +45,7 @@ from gridswarm.agents.tcl.metrics import METRIC_NAMES, run_metrics, run_phases, 
 from gridswarm.agents.tcl.params import AUX, PHASE, F, S, T, TclParams, TclSettings, build_params
 from gridswarm.agents.tcl.utility import TclUtility
 from gridswarm.family import Array, Family, Inputs, Population, Published, Tracking
+from gridswarm.graphs import Listens, nobody
 from gridswarm.names import agent_id
 from gridswarm.series import Series
 from gridswarm.wire import Field as WireField
@@ -84,10 +85,10 @@ class TclFamily(Family[TclSettings]):
             listens=self.listens(scenario, cfg), settings=settings,
         )
 
-    def listens(self, scenario, cfg: TclParams) -> dict[str, Array]:
-        """Nobody listens to another TCL: an all-False (N, N) view that costs no memory even at N = 10 000
-        (an empty mapping would mean the same, but the engine's summary sums the listens per agent)."""
-        return {"state": np.broadcast_to(np.zeros((1, 1), dtype=bool), (cfg.n, cfg.n))}
+    def listens(self, scenario, cfg: TclParams) -> dict[str, Listens]:
+        """Nobody listens to another TCL (an empty mapping would mean the same, but the engine's summary sums
+        the listens per agent)."""
+        return {"state": nobody(cfg.n)}
 
     # -- what differs between the all-to-all and the graph family --------------------------------------------
     def neighbours_up(self, h: Array, u: Inputs, mask: Mapping[str, Array], refs: Mapping[str, float],

@@ -16,11 +16,12 @@ from typing import ClassVar, Literal
 import numpy as np
 from pydantic import BaseModel, Field, model_validator
 
+from gridswarm import graphs
 from gridswarm.agents.tcl import models as m
 from gridswarm.agents.tcl.family import STATE, TclFamily
 from gridswarm.agents.tcl.params import TclParams, TclSettings
 from gridswarm.family import Array, Inputs
-from gridswarm.graphs import adjacency
+from gridswarm.graphs import Listens
 from gridswarm.wire import MessageType
 
 
@@ -49,9 +50,9 @@ class TclNetFamily(TclFamily):
     def config(self, scenario) -> TclNetParams:
         return TclNetParams.model_validate(scenario.family_params())
 
-    def listens(self, scenario, cfg: TclParams) -> dict[str, Array]:
+    def listens(self, scenario, cfg: TclParams) -> dict[str, Listens]:
         assert isinstance(cfg, TclNetParams)
-        return {"state": adjacency(cfg.n, cfg.graph, cfg.edges, cfg.degree, scenario.run.seed)}
+        return {"state": graphs.listens(cfg.n, cfg.graph, cfg.edges, cfg.degree, scenario.run.seed)}
 
     def neighbours_up(self, h: Array, u: Inputs, mask: Mapping[str, Array], refs: Mapping[str, float],
                       settings: TclSettings) -> tuple[Array, Array]:

@@ -49,9 +49,11 @@ def simulate(
     published = fam.fields(x, pop.params)
     impair = impairment(scenario, fam, pop)
     exchanges = (
-        {ch: EngineExchange(impair, ch, pop.listens[ch], fields) for ch, fields in fam.coupled.items() if fields}
+        {ch: EngineExchange(impair, ch, pop.listens[ch].dense(), fields)
+         for ch, fields in fam.coupled.items() if fields}
         if impair is not None and impair.active else {}
     )
+    mask_all = pop.dense_listens() if not exchanges else {}
     if on_step:
         on_step(0, published)
     for k in range(1, steps + 1):
@@ -65,7 +67,7 @@ def simulate(
                 ex.push(k - 1, (k - 1) * dt, published[ch])
                 u[ch], mask[ch] = ex.inputs(k)
         else:
-            u, mask = neighbour_inputs(fam, published), pop.listens
+            u, mask = neighbour_inputs(fam, published), mask_all
         x = fam.step(x, u, mask, refs, pop.params, pop.settings, (k - 1) * dt, dt)
         traj[k if keep else 1] = x
         published = fam.fields(x, pop.params)
@@ -82,7 +84,7 @@ def run_engine(scenario: Scenario, out: Path, on_time: Callable[[float], None] |
     pop = fam.population(scenario)
     run, dt = scenario.run.name, scenario.run.dt
     keys = {ch: [key(run, a, ch) for a in pop.ids] for ch in fam.channels}
-    degree = sum((a.sum(axis=1) for a in pop.listens.values()), np.zeros(pop.n, dtype=int))
+    degree = sum((a.degree() for a in pop.listens.values()), np.zeros(pop.n, dtype=int))
     rec_conf = scenario.record
     t0 = time.perf_counter()
     with McapRecorder(

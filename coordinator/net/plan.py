@@ -221,7 +221,7 @@ def plan(scenario: Scenario) -> NetPlan:
             problems.append(f"the agents {', '.join(members)} share one process and uplink but not one rule")
     if not problems and rules:
         governing = _governing(scenario.net, ids, scenario.run.seed, scenario.run.dt)
-        listens = np.logical_or.reduce([np.asarray(m, dtype=bool) for m in pop.listens.values()])
+        listens = np.logical_or.reduce([m.dense() for m in pop.listens.values()])
         wrong = []
         for d, s in zip(*np.nonzero(listens), strict=True):
             if group_of[ids[d]] == group_of[ids[s]]:

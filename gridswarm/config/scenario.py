@@ -53,7 +53,8 @@ class BusConfig(Strict):
     connect: list[str] | None = Field(None, description="endpoints to connect to; default [rendezvous]")
     multicast: bool = False
     lease_ms: int | None = Field(None, gt=0, description="Zenoh link lease: a frozen peer is declared gone after it")
-    json5: str | None = Field(None, description="a Zenoh JSON5 config (file path or inline), applied first")
+    json5: str | None = Field(None, description="a Zenoh JSON5 config (file path or inline), applied first; "
+                              "Zenoh's own defaults hold for what it leaves out (shared memory on)")
     connect_timeout_s: float | None = Field(
         None, gt=0, description="client mode: keep trying the router this long (default: once, failing at once)")
 

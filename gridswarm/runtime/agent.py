@@ -76,7 +76,7 @@ class Agent:
         self.exchange = exchange_of(scenario, impair is not None and impair.active)
         self._tick_max_bytes = tick_max_bytes(self.pop.n, self.family.coupled) if self.exchange == "board" else \
             MAX_PAYLOAD_BYTES
-        listens = {ch: self.pop.listens[ch][np.asarray(self.rows)] for ch in self.family.coupled}
+        listens = {ch: self.pop.listens[ch].rows(np.asarray(self.rows)) for ch in self.family.coupled}
         self.tables: dict[str, NeighbourTable | BoardInbox] = {
             ch: BoardInbox(self.pop.ids, listens[ch], fields, ch, self.drops, COORDINATOR)
             if self.exchange == "board" else

@@ -25,7 +25,7 @@ from gridswarm.names import COORDINATOR, split_key
 from gridswarm.runtime.links import LinkStats, report
 from gridswarm.security.auth import Credentials, authentic
 from gridswarm.security.seqwindow import Seq, SeqWindow
-from gridswarm.state_board import parse_entry
+from gridswarm.state_board import parse_entry, read_only
 from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, DropCounter, Rejected
 
 Values = tuple[float, ...]
@@ -60,7 +60,7 @@ class NeighbourTable:
             row = np.zeros((1, n_all), dtype=bool)
             row[0, list(listens)] = True
             listens = row
-        self.listens = listens.astype(bool)
+        self.listens = read_only(listens)
         self.rows = list(rows) if rows is not None else list(range(self.listens.shape[0]))
         self.neighbours = [int(j) for j in np.flatnonzero(self.listens.any(axis=0))]
         self.neighbour_ids = {self.ids[j] for j in self.neighbours}
@@ -77,22 +77,25 @@ class NeighbourTable:
         self.credentials = credentials
         self.window = SeqWindow(signed=credentials is not None)
         self.received = 0
-        self._listeners = {j: [int(r) for r in np.flatnonzero(self.listens[:, j])] for j in self.neighbours}
         # unimpaired, every agent of this process hears a sender's message at the same moment, so its link from
         # that sender has the same statistics for all of them: one object per sender, shared — a shard host of n
-        # agents observes a message once, not n times. Impaired, each link has its own fate, and its own object.
-        shared = {j: LinkStats() for j in self._listeners} if self.impair is None else None
-        self.links = {(r, j): shared[j] if shared is not None else LinkStats()
-                      for j, rs in self._listeners.items() for r in rs}
-        self._links_of = {j: [shared[j]] if shared is not None else [self.links[(r, j)] for r in rs]
-                          for j, rs in self._listeners.items()}  # every distinct statistics object of sender j
+        # agents observes a message once, not n times, and holds O(N) of them, not one per (row, sender) (20 M at
+        # 2 000 rows × 10 000). Impaired, each link has its own fate, and its own object.
+        self._shared: dict[int, LinkStats] = {}  # unimpaired: sender → the statistics all rows share
+        self._listeners: dict[int, list[int]] = {}  # impaired: sender → the rows that listen to it
+        self.links: dict[tuple[int, int], LinkStats] = {}  # impaired: (row, sender) → its own statistics
+        if self.impair is None:
+            self._shared = {j: LinkStats() for j in self.neighbours}
+            self._links_of = {j: [stats] for j, stats in self._shared.items()}
+        else:
+            self._listeners = {j: [int(r) for r in np.flatnonzero(self.listens[:, j])] for j in self.neighbours}
+            self.links = {(r, j): LinkStats() for j, rs in self._listeners.items() for r in rs}
+            self._links_of = {j: [self.links[(r, j)] for r in rs] for j, rs in self._listeners.items()}
         self._by_seq: dict[int, dict[int, Values]] = {j: {} for j in self.neighbours}
         self._latest: dict[int, tuple[int, Values]] = {}
         self._heard_ns: dict[int, int] = {}
         # impaired: per (row, column) the usable messages seq → (usable at step, visible at ns, values)
-        self._usable: dict[tuple[int, int], dict[int, tuple[int, int, Values]]] = (
-            {p: {} for p in self.links} if self.impair is not None else {})
-        self._sources_of_row = [[int(j) for j in np.flatnonzero(row)] for row in self.listens]
+        self._usable: dict[tuple[int, int], dict[int, tuple[int, int, Values]]] = {p: {} for p in self.links}
         self._chosen: dict[tuple[int, int], tuple[int, Values]] = {}
         self._forgotten: set[int] = set()
         self._sources: dict[str, str] = {}  # key expression → source agent
@@ -152,7 +155,7 @@ class NeighbourTable:
         for j in (self.column[a] for a in agents if a in self.neighbour_ids):
             self._by_seq[j].clear()
             self._latest.pop(j, None)
-            for r in self._listeners[j]:
+            for r in self._listeners.get(j, ()):  # impaired only
                 if (r, j) in self._usable:
                     self._usable[(r, j)] = {}
                 self._chosen.pop((r, j), None)
@@ -210,7 +213,10 @@ class NeighbourTable:
             self._heard[j] = True
             for f, v in zip(self.fields, values, strict=True):
                 self._u[f][0, j] = v
-        return {f: a.copy() for f, a in self._u.items()}, self.listens & self._heard[None, :]
+        u = {f: a.copy() for f, a in self._u.items()}
+        if len(chosen) == len(self.neighbours) and not self._forgotten:
+            return u, self.listens  # every neighbour heard: the mask is the graph (read-only), no (n, N) copy
+        return u, self.listens & self._heard[None, :]
 
     def _fill_rows(self, usable_now) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """field → (n, N) values and the (n, N) mask, each row choosing per link (impaired)."""
@@ -313,8 +319,8 @@ class NeighbourTable:
             yield from (self.link_report(row) for row in range(self.listens.shape[0]))
             return
         with self._lock:
-            order = sorted(self._listeners, key=lambda j: self.ids[j])  # reports list senders by agent id
-            stats = [self.links[(self._listeners[j][0], j)] for j in order]
+            order = sorted(self._shared, key=lambda j: self.ids[j])  # reports list senders by agent id
+            stats = [self._shared[j] for j in order]
             pct = [s.percentiles() for s in stats]
             columns = {
                 "src": [self.ids[j] for j in order], "received": [s.received for s in stats],
@@ -329,4 +335,6 @@ class NeighbourTable:
     def link_report(self, row: int = 0) -> dict[str, list]:
         """Incoming links of the process's ``row``-th agent."""
         with self._cond:
-            return report({self.ids[j]: self.links[(row, j)] for j in self._sources_of_row[row]})
+            sources = np.flatnonzero(self.listens[row]).tolist()
+            links = self._shared if self.impair is None else {j: self.links[(row, j)] for j in sources}
+            return report({self.ids[j]: links[j] for j in sources})

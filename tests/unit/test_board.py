@@ -96,3 +96,23 @@ def test_delay_percentiles_are_numpys_to_the_last_bit() -> None:
         d[rng.integers(0, shape[0])] = rng.random(shape[1])  # every column has a value
         assert all(np.array_equal(ours, numpys) for ours, numpys in
                    zip(nan_percentiles(d, (50, 99)), np.nanpercentile(d, [50, 99], axis=0), strict=True))
+
+
+def test_a_link_report_over_thousands_of_columns_has_numpys_percentiles_per_column() -> None:
+    """The columns are taken a block at a time (no 60 MB window copy at N = 10 000): every column still gets
+    numpy's percentiles of its own delays, across the block edges too."""
+    n, steps = 2_600, 20
+    rng = np.random.default_rng(5)
+    inbox = BoardInbox([f"a/{i:04d}" for i in range(n)], np.ones((1, n), dtype=bool), ["x"], "state",
+                       DropCounter(), "coord/0")
+    t_pub = rng.integers(0, 5_000_000, size=(steps, n))
+    delays = np.full((steps, n), np.nan)
+    for k in range(1, steps + 1):
+        fresh = rng.random(n) >= 0.2  # a fifth of the columns stale each step: no delay then
+        inbox.on_board(k, board_entry(np.where(fresh, k - 1, k - 2), t_pub[k - 1], {"x": np.zeros(n)}),
+                       recv_ns=10_000_000 * k)
+        delays[k - 1, fresh] = ((10_000_000 * k - t_pub[k - 1, fresh]) / 1e6).astype(np.float32)
+    report = inbox.link_report(0)
+    for name, q in (("delay_p50_ms", 50), ("delay_p99_ms", 99)):
+        assert np.array_equal(report[name], np.nanpercentile(delays, q, axis=0))
+    assert np.array_equal(report["delay_max_ms"], np.nanmax(delays, axis=0))

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
 
+from gridswarm.bus import zenoh_config
 from gridswarm.config.scenario import load_scenario
 from gridswarm.errors import ConfigError
 from gridswarm.timeline import refs_at, step_refs
@@ -58,3 +60,11 @@ def test_timeline_references(kuramoto: Path) -> None:
     assert refs_at(sc, 1.99) == {"K": 0.5} and refs_at(sc, 2.0) == {"K": 4.0}
     # the step from k-1 to k uses the references in force at t_{k-1}
     assert step_refs(sc, 200) == {"K": 0.5} and step_refs(sc, 201) == {"K": 4.0}
+
+
+def test_sessions_run_without_zenohs_shared_memory_unless_a_json5_config_is_given(kuramoto: Path) -> None:
+    """Shared memory maps a pool per process and one per peer it hears: RSS that buys no speed here."""
+    plain = load_scenario(kuramoto)
+    assert json.loads(zenoh_config(plain.bus, "member").get_json("transport/shared_memory/enabled")) is False
+    given = load_scenario(kuramoto, ['bus.json5={mode: "peer"}'])
+    assert json.loads(zenoh_config(given.bus, "member").get_json("transport/shared_memory/enabled")) is True

@@ -22,7 +22,7 @@ from gridswarm.coordinator.record.series import read_series
 from gridswarm.coordinator.sweep.grid import SweepError, check_axes, check_metric, parse_axis
 from gridswarm.errors import GridswarmError
 from gridswarm.family import Family, Population, Settings, check_family, families, family
-from gridswarm.graphs import adjacency
+from gridswarm.graphs import KINDS, Dense, adjacency, listens
 from gridswarm.series import Series
 from gridswarm.timeline import refs_at
 from gridswarm.wire import MessageType
@@ -138,10 +138,44 @@ def test_graph_builders_are_the_networkx_graphs_tcl_net_was_built_from() -> None
     regular = adjacency(30, "random_regular", degree=4, seed=3)
     assert np.all(regular.sum(axis=1) == 4) and np.array_equal(regular, regular.T) and not regular.diagonal().any()
     assert np.array_equal(regular, adjacency(30, "random_regular", degree=4, seed=3))
+    drawn = nx.random_regular_graph(4, 30, seed=3)  # the very graph networkx draws with that seed
+    assert np.array_equal(regular, nx.to_numpy_array(drawn, nodelist=range(30), dtype=bool))
     big = adjacency(3000, "all")  # written directly: no 4.5 M edge objects
     assert big.sum() == 3000 * 2999 and not big.diagonal().any()
     with pytest.raises(ValueError, match="must join two distinct agents"):
         adjacency(4, "edges", [(1, 1)])
+
+
+def test_a_graph_gives_any_rows_as_its_dense_matrix_does() -> None:
+    rows = np.array([5, 0, 11, 5])
+    for kind in KINDS:
+        graph = listens(12, kind, [(1, 2), (3, 12), (2, 1)], degree=4, seed=2)
+        whole = graph.dense()
+        assert whole.shape == (12, 12) and whole.dtype == bool and not whole.diagonal().any()
+        assert np.array_equal(graph[rows], whole[rows]) and np.array_equal(graph[3], whole[3])
+        assert np.array_equal(graph[2:5], whole[2:5]) and np.array_equal(graph.degree(), whole.sum(axis=1))
+        assert np.array_equal(Dense(whole)[rows], whole[rows])
+    with pytest.raises(TypeError, match="indexed by rows only"):
+        listens(4, "all")[0, 1]
+
+
+def test_a_process_builds_only_its_rows_of_a_large_population(kuramoto: Path) -> None:
+    """N = 10 000 all-to-all: the population itself is O(N); a shard host of 2 000 agents writes its 2 000 rows
+    (20 MB of bool), never the (N, N) 100 MB."""
+    import tracemalloc
+
+    scenario = load_scenario(kuramoto, ["kuramoto.n=10000"])
+    tracemalloc.start()
+    try:
+        pop = family("kuramoto").population(scenario)
+        built = tracemalloc.get_traced_memory()[1]
+        mine = pop.listens["state"][np.arange(2_000, 4_000)]
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert mine.shape == (2_000, 10_000) and mine.sum() == 2_000 * 9_999
+    assert built < 5e6, f"building the population took {built / 1e6:.0f} MB"
+    assert peak < 30e6, f"building the population and one host's rows took {peak / 1e6:.0f} MB"
 
 
 def test_rk4_is_exact_for_a_quartic_in_time_and_fourth_order_for_growth() -> None:

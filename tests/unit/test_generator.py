@@ -55,7 +55,7 @@ def test_one_row_equals_the_batch_bit_for_bit() -> None:
     pop = FAMILY.population(sc)
     u = neighbour_inputs(FAMILY, FAMILY.fields(pop.x0, pop.params))
     refs = {"tie": 0.5, "omega_4": 18.5, "contrarian_gain": 2.0}
-    batch = FAMILY.step(pop.x0, u, pop.listens, refs, pop.params, pop.settings, 1.0, 0.01)
+    batch = FAMILY.step(pop.x0, u, pop.dense_listens(), refs, pop.params, pop.settings, 1.0, 0.01)
     listens = pop.listens["phys"]
     for i in range(pop.n):
         row_u = {"phys": {f: np.where(listens[i], u["phys"][f][0], 0.0)[None, :] for f in ("delta", "omega")}}
@@ -96,7 +96,7 @@ def test_events_trip_the_tie_and_ramp_omega() -> None:
     pop = FAMILY.population(sc)
     u = neighbour_inputs(FAMILY, FAMILY.fields(pop.x0, pop.params))
     # tripped tie = two separate areas: the result equals a step with every inter-area weight removed
-    tripped = FAMILY.step(pop.x0, u, pop.listens, {"tie": 0.0}, pop.params, pop.settings, 0.0, 0.01)
+    tripped = FAMILY.step(pop.x0, u, pop.dense_listens(), {"tie": 0.0}, pop.params, pop.settings, 0.0, 0.01)
     w = np.where(s.areas[:, None] == s.areas[None, :], s.k, 0.0)
     alone = rk4_step(pop.x0, pop.x0[None, :, 0], pop.x0[None, :, 1], w, s.lag, s.omega, s.damping, s.inertia, 0.01)
     np.testing.assert_allclose(tripped, alone, atol=1e-15)

@@ -133,7 +133,7 @@ def test_every_row_alone_steps_to_the_same_bits_as_all_rows_at_once() -> None:
     pop = FAMILY.population(sc)
     u = neighbour_inputs(FAMILY, FAMILY.fields(pop.x0, pop.params))
     refs = {"P_load": 0.67}
-    together = FAMILY.step(pop.x0, u, pop.listens, refs, pop.params, pop.settings, 1.0, 0.02)
+    together = FAMILY.step(pop.x0, u, pop.dense_listens(), refs, pop.params, pop.settings, 1.0, 0.02)
     for r in range(pop.n):
         mask = {ch: a[r : r + 1] for ch, a in pop.listens.items()}
         alone = FAMILY.step(pop.x0[r : r + 1], u, mask, refs, pop.rows([r]), pop.settings, 1.0, 0.02)

@@ -25,12 +25,24 @@ def test_derivative_matches_the_equation() -> None:
     np.testing.assert_allclose(got, want, rtol=1e-13)
 
 
+def test_the_coupling_sum_does_not_depend_on_how_many_rows_are_taken_at_once() -> None:
+    """A shard host takes its rows a block at a time (no (rows × N) temporaries of 160 MB): same bits."""
+    rng = np.random.default_rng(1)
+    n, n_all = 37, 1_000
+    phi, omega = rng.uniform(0, 6, n), rng.normal(1, 0.2, n)
+    weight = rng.random((n, n_all)) > 0.3
+    for u in (rng.uniform(0, 6, (1, n_all)), rng.uniform(0, 6, (n, n_all))):  # one view for all rows, or its own
+        whole = omega + 0.1 * (weight * np.sin(u - phi[:, None])).sum(axis=1)
+        for block in (1, 999, 3_000, 5_500, 10**8):
+            assert np.array_equal(derivative(phi, u, weight, omega, 0.1, block=block), whole)
+
+
 def test_one_row_equals_the_batch_bit_for_bit(kuramoto: Path) -> None:
     sc = load_scenario(kuramoto, ["kuramoto.n=33", "kuramoto.graph=ring"])
     fam = KuramotoFamily()
     pop = fam.population(sc)
     u = neighbour_inputs(fam, fam.fields(pop.x0, pop.params))
-    batch = fam.step(pop.x0, u, pop.listens, {"K": 3.0}, pop.params, pop.settings, 0.0, 0.01)
+    batch = fam.step(pop.x0, u, pop.dense_listens(), {"K": 3.0}, pop.params, pop.settings, 0.0, 0.01)
     listens = pop.listens["state"]
     for i in range(pop.n):
         # an agent knows only its neighbours' values; the rest of its row is zero

@@ -145,7 +145,7 @@ def test_one_row_equals_the_batch_bit_for_bit(scenario: str, model: str, graph: 
     published = fam.fields(pop.x0, pop.params)
     refs = {"n_up": float(published["state"]["h"].sum()), "f_mean": float(published["state"]["f"].mean())}
     u = neighbour_inputs(fam, published)
-    batch = fam.step(pop.x0, u, pop.listens, refs, pop.params, pop.settings, 36.0, 18.0)
+    batch = fam.step(pop.x0, u, pop.dense_listens(), refs, pop.params, pop.settings, 36.0, 18.0)
     assert not np.array_equal(batch, pop.x0)
     for shard in ([5], [0, 7, 8, 20]):
         listens = {ch: a[shard] for ch, a in pop.listens.items()}
