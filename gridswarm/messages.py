@@ -67,6 +67,8 @@ AGENT_STATUS = MessageType(
         "overruns": Field("int", lo=0),
         "steps": Field("int", lo=0),
         "published_by_key": Field("map", required=False, doc="count per key, for the recorder's acknowledgement"),
+        "links_unsent": Field("int", lo=0, required=False,
+                              doc="link reports not sent: longer than the wire carries (senders past ≈ 1 400)"),
     },
     "An agent's closing report.",
 )

@@ -183,9 +183,10 @@ class BoardInbox:
     def latest(self, stale_after_s: float | None = None) -> tuple[dict[str, np.ndarray], np.ndarray]:
         raise RuntimeError("the board exists only in lockstep")  # exchange_of never picks it in real time
 
-    def link_reports(self) -> Iterator[dict[str, list]]:
-        """`link_report` of every row of the process, in row order, one at a time (each is O(N))."""
-        return (self.link_report(row) for row in range(self.listens.shape[0]))
+    def link_reports(self, rows: Sequence[int] | None = None) -> Iterator[dict[str, list]]:
+        """`link_report` of the process's rows ``rows`` (default: all), in that order, one at a time (each is
+        O(N))."""
+        return (self.link_report(row) for row in (range(self.listens.shape[0]) if rows is None else rows))
 
     def link_report(self, row: int = 0) -> dict[str, list]:
         """Incoming links of the process's ``row``-th agent, in the body of an ``agent.links`` message. On the board

@@ -8,6 +8,8 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from gridswarm.wire import MAX_PAYLOAD_BYTES
+
 
 def elided(items: list[Any], keep: int) -> tuple[list[Any], int, list[Any]]:
     """The first and last ``keep // 2`` of ``items`` and how many lie between them (0: all are shown), so a long
@@ -65,3 +67,9 @@ def print_summary(summary: dict[str, Any], out: Path, console: Console | None = 
             "(launch.agents_per_process with launch.batch = true), a larger run.dt or fewer agents[/yellow]")
     elif late is not None:
         console.print(f"real time kept up: {late[0]:.1%} of steps late (worst process {late[1]:.1%})")
+    unsent = [a for a in agents if a.get("links_unsent")]
+    if unsent:
+        console.print(
+            f"[yellow]link reports of {len(unsent)} agents were not sent: each listed more senders than one message "
+            f"of {MAX_PAYLOAD_BYTES // 1024} KiB carries (all-to-all beyond ≈ 1 400 agents), so the recording has "
+            "no link statistics for them[/yellow]")

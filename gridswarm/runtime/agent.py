@@ -38,6 +38,7 @@ from gridswarm.names import COORDINATOR, coord_key, family_keys, key
 from gridswarm.participants import Membership, expected_participants, join_timeout
 from gridswarm.plan import ProcessPlan
 from gridswarm.runtime.clock import ABORT, LockstepClock, RealtimeClock, Tick
+from gridswarm.runtime.links import cannot_fit
 from gridswarm.runtime.neighbours import NeighbourTable
 from gridswarm.runtime.resume import Inputs, Resume, parse_resume
 from gridswarm.runtime.tickstep import TickStepper
@@ -88,6 +89,7 @@ class Agent:
         self.published: Counter[str] = Counter()  # messages per own key
         self.carried: Counter[str] = Counter()  # messages carrying each agent's data (batches count for all)
         self.steps_done = 0
+        self.links_unsent: Counter[str] = Counter()  # per agent: its link reports too long for the wire
         self._run_info: dict[str, Any] | None = None
         self._run_event = threading.Event()
         self._run_over = threading.Event()  # the coordinator's end or abort: it holds every report it will get
@@ -229,9 +231,10 @@ class Agent:
 
     # -- the loop ----------------------------------------------------------------------------------------
     def _put(self, agent: str, channel: str, type_: str, seq: int, t_sim: float, body: dict[str, Any]) -> None:
-        pub = self.pubs[(agent, channel)]
-        payload = encode(type_, agent, seq, t_sim, body)
-        pub.put(payload, attachment=self._mac(agent, payload))
+        self._put_payload(agent, channel, encode(type_, agent, seq, t_sim, body))
+
+    def _put_payload(self, agent: str, channel: str, payload: bytes) -> None:
+        self.pubs[(agent, channel)].put(payload, attachment=self._mac(agent, payload))
         self.published[self._pub_keys[(agent, channel)]] += 1
         self.carried[agent] += 1
 
@@ -275,9 +278,25 @@ class Agent:
                 self._put(a, ch, type_, k, t_sim, body)
 
     def _publish_links(self, seq: int, t_sim: float) -> None:
+        """Each agent's link report per channel; one no receiver could accept (longer than the wire carries) is
+        counted in the closing report and said once, not built or sent."""
+        unsent: Counter[str] = Counter()
         for ch, table in self.tables.items():
-            for a, links in zip(self.ids, table.link_reports(), strict=True):
-                self._put(a, "links", messages.LINKS.name, seq, t_sim, {**links, "channel": ch})
+            too_long = cannot_fit(table.listens, table.ids, MAX_PAYLOAD_BYTES)
+            unsent.update(self.ids[row] for row in np.flatnonzero(too_long))
+            rows = np.flatnonzero(~too_long).tolist()
+            for row, links in zip(rows, table.link_reports(rows), strict=True):
+                a = self.ids[row]
+                payload = encode(messages.LINKS.name, a, seq, t_sim, {**links, "channel": ch})
+                if len(payload) > MAX_PAYLOAD_BYTES:
+                    unsent[a] += 1
+                    continue
+                self._put_payload(a, "links", payload)
+        if unsent and not self.links_unsent:
+            _log(f"[{self.ids[0]} …] link reports of {len(unsent)} agents not sent: each lists more senders than "
+                 f"one message of {MAX_PAYLOAD_BYTES // 1024} KiB carries; counted as links_unsent in their closing "
+                 "reports")
+        self.links_unsent.update(unsent)
 
     def _advance(self, tick: Tick, wait_s: float) -> None:
         """One step: inputs of step k−1 (waiting up to ``wait_s`` for them), the model, the states of step k."""
@@ -352,7 +371,7 @@ class Agent:
                 "state": state, "pid": os.getpid(), "host": socket.gethostname(),
                 "published": self.carried[a], "received": received, "dropped": self.drops.by_reason(),
                 "overruns": self.clock.overruns if self.clock else 0, "steps": self.steps_done,
-                "published_by_key": mine,
+                "published_by_key": mine, "links_unsent": self.links_unsent[a],
             }
             payload = encode(messages.AGENT_STATUS.name, a, 0, t_end, body)
             self.pubs[(a, "status")].put(payload, attachment=self._mac(a, payload))

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 from array import array
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 _DELAY_WINDOW = 2048  # delays kept per link for the percentiles
+ENTRY_FLOOR_BYTES = 32  # the least one sender's entry of a report takes besides its name's bytes: msgpack's str
+# header (1), four ints (≥ 1 each), three float64 (9 each)
 
 
 @dataclass(slots=True)
@@ -49,6 +52,19 @@ class LinkStats:
             return (0.0, 0.0, 0.0)
         p50, p99 = np.percentile(d, [50, 99])
         return (float(p50), float(p99), float(d.max()))
+
+
+def report_floor_bytes(listens: np.ndarray, ids: Sequence[str]) -> np.ndarray:
+    """(n,) int: the least the senders' entries of each row's link report take encoded, whatever its numbers."""
+    weight = np.array([ENTRY_FLOOR_BYTES + len(a.encode()) for a in ids])
+    return np.array([int(weight[row].sum()) for row in listens], dtype=np.int64)
+
+
+def cannot_fit(listens: np.ndarray, ids: Sequence[str], limit: int) -> np.ndarray:
+    """(n,) bool: rows whose link report is longer than ``limit`` bytes whatever its numbers. All-to-all beyond
+    ≈ 1 400 agents every report is: receivers would drop it as oversize, so it is not even built (at N = 10 000
+    that is 600 KB and ≈ 10 ms a report, 2 000 of them a host)."""
+    return report_floor_bytes(listens, ids) > limit
 
 
 def report(links: dict[str, LinkStats]) -> dict[str, list]:

@@ -311,12 +311,13 @@ class NeighbourTable:
         with self._cond:
             return {self.ids[j]: (seq, (now - self._heard_ns[j]) / 1e9) for j, (seq, _) in self._latest.items()}
 
-    def link_reports(self) -> Iterator[dict[str, list]]:
-        """Incoming links of every agent of the process, in row order, from one snapshot. Unimpaired, the rows
-        share each sender's statistics, so the columns are read once for all of them and each row takes its own
-        senders from them (a shard host of 250 agents at N = 1 000: 30 ms, not 300)."""
+    def link_reports(self, rows: Sequence[int] | None = None) -> Iterator[dict[str, list]]:
+        """Incoming links of the process's agents ``rows`` (default: all), in that order, from one snapshot.
+        Unimpaired, the rows share each sender's statistics, so the columns are read once for all of them and each
+        row takes its own senders from them (a shard host of 250 agents at N = 1 000: 30 ms, not 300)."""
+        rows = range(self.listens.shape[0]) if rows is None else rows
         if self.impair is not None:
-            yield from (self.link_report(row) for row in range(self.listens.shape[0]))
+            yield from (self.link_report(row) for row in rows)
             return
         with self._lock:
             order = sorted(self._shared, key=lambda j: self.ids[j])  # reports list senders by agent id
@@ -328,9 +329,9 @@ class NeighbourTable:
                 "reordered": [s.reordered for s in stats], "delay_p50_ms": [p[0] for p in pct],
                 "delay_p99_ms": [p[1] for p in pct], "delay_max_ms": [p[2] for p in pct],
             }
-        listened = self.listens[:, order].tolist() if order else [[] for _ in range(self.listens.shape[0])]
-        for row in listened:  # one at a time: 2 000 rows' reports at N = 10 000 held at once would be gigabytes
-            yield {k: list(compress(v, row)) for k, v in columns.items()}
+        for row in rows:  # one at a time: 2 000 rows' reports at N = 10 000 held at once would be gigabytes
+            listened = self.listens[row, order].tolist() if order else []
+            yield {k: list(compress(v, listened)) for k, v in columns.items()}
 
     def link_report(self, row: int = 0) -> dict[str, list]:
         """Incoming links of the process's ``row``-th agent."""

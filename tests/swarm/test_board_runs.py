@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 from support import SCENARIOS, gridswarm, summary
 
 from gridswarm.coordinator.record.reader import iter_messages, trajectories
@@ -57,3 +58,20 @@ def test_only_board_ticks_carry_every_agents_step_before(runs: dict[str, Path]) 
         entry = t["board"]["state"]
         assert np.array_equal(np.frombuffer(entry["seq"], "<i8"), np.full(5, t["k"] - 1))
         assert np.array_equal(np.frombuffer(entry["values"]["phase"], "<f8"), phases[t["k"] - 1])
+
+
+def test_link_reports_too_long_for_the_wire_are_counted_not_sent(tmp_path: Path, kuramoto: Path) -> None:
+    """All-to-all N = 1 500: a report of 1 499 senders is longer than one 64 KiB message, which every receiver
+    would drop. The agents say so and count it; the run ends normally and the recording has the rest."""
+    out = tmp_path / "run"
+    sets = ["kuramoto.n=1500", "launch.agents_per_process=750", "launch.batch=true", "run.duration=0.03"]
+    proc = gridswarm("run", str(kuramoto), *[x for s in sets for x in ("--set", s)], "--out", str(out))
+    assert "link reports of 1500 agents were not sent" in " ".join(proc.stdout.split())
+    result = summary(out)
+    assert result["state"] == "done" and {a["links_unsent"] for a in result["agents"]} == {1}
+    with (out / "run.mcap").open("rb") as f:
+        topics = [channel.topic for _, channel, _ in make_reader(f).iter_messages()]
+    assert not [t for t in topics if t.endswith("/links")]
+    assert len([t for t in topics if t.endswith("/state")]) == 2 * 4  # 2 shard hosts' batches, steps 0…3
+    assert len([t for t in topics if t.endswith("/status") and "/kuramoto/" in t]) == 1500
+    assert any("link reports of 750 agents not sent" in p.read_text() for p in (out / "logs").iterdir())

@@ -10,6 +10,8 @@ import pytest
 from gridswarm.agents.kuramoto import STATE
 from gridswarm.batch import batch_body, batch_type
 from gridswarm.errors import StepTimeoutError
+from gridswarm.messages import LINKS
+from gridswarm.runtime.links import report_floor_bytes
 from gridswarm.runtime.neighbours import NeighbourTable
 from gridswarm.wire import encode
 
@@ -88,7 +90,24 @@ def test_a_shard_hosts_link_reports_equal_each_rows_own() -> None:
             table.on_sample(f"gs/r/{src}/state", encode(STATE.name, src, seq, seq * 0.01, {"phase": 1.0, "omega": 1.0}))
     reports = list(table.link_reports())
     assert reports == [table.link_report(0), table.link_report(1)]
+    assert list(table.link_reports([1])) == [reports[1]]
     assert reports[0]["src"] == ["kuramoto/2", "kuramoto/3", "kuramoto/5", "kuramoto/6"]
     assert reports[1]["src"] == ["kuramoto/1", "kuramoto/4", "kuramoto/5", "kuramoto/6"]
     assert reports[0]["received"] == [0, 4, 4, 4] and reports[0]["duplicated"] == [0, 1, 1, 1]
     assert reports[0]["reordered"] == [0, 1, 1, 1] and reports[0]["lost"] == [0, 0, 0, 0]
+
+
+def test_a_link_reports_least_size_is_never_more_than_its_encoded_size() -> None:
+    """Reports a receiver could not accept are not built, by a floor of their size: it must be a true floor
+    (else a sendable report would be withheld), and close (else unsendable ones would be built after all)."""
+    rng = np.random.default_rng(4)
+    ids = [f"tcl/{i}" if i % 3 else f"kuramoto/{i:05d}" for i in range(1, 301)]
+    listens = rng.random((5, len(ids))) < 0.6
+    table = NeighbourTable(ids, listens, ["phase"], STATE.name, "state", rows=list(range(5)))
+    for seq in range(3):
+        for src in ids[::7]:
+            table.on_sample(f"gs/r/{src}/state", encode(STATE.name, src, seq, 0.0, {"phase": 1.0, "omega": 1.0}))
+    floor = report_floor_bytes(table.listens, ids)
+    for row, links in enumerate(table.link_reports()):
+        sent = len(encode(LINKS.name, ids[row], 1, 0.0, {**links, "channel": "state"}))
+        assert floor[row] <= sent <= floor[row] + 400 + 25 * listens[row].sum()
