@@ -2,7 +2,8 @@
 
 Nothing here is on a measured path. The bare session config is written out key by key (not taken from
 `gridswarm.bus`) so the floor owes nothing to the framework, yet it holds exactly the settings `gridswarm.bus`
-uses: peer mode, loopback TCP, multicast scouting off, one listening hub that every other process connects to.
+uses: peer mode, loopback TCP, multicast scouting and shared memory off, one listening hub that every other
+process connects to.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ def bare_config(hub: str, listening: bool) -> zenoh.Config:
         "listen/endpoints": [hub] if listening else ["tcp/127.0.0.1:0"],
         "connect/endpoints": [] if listening else [hub],
         "scouting/multicast/enabled": False,
+        "transport/shared_memory/enabled": False,
         "open/return_conditions/connect_scouted": False,
         "open/return_conditions/declares": False,
         "connect/exit_on_failure": False,  # keep retrying while the hub comes up
@@ -161,6 +163,7 @@ class Roll:
 
 
 # -- gridswarm runs from a benchmark (shared by benchmarks/peers/run.py and scale.py) ----------------------------------
+ROLES = ("agent", "coordinator", "record", "router")  # the `gridswarm` subcommands a launched swarm runs
 READY_LINE = "agents ready after"  # the coordinator's log line just before tick 0: stepping starts
 
 
@@ -173,6 +176,8 @@ class SwarmSampler:
     def __init__(self, period_s: float = 0.1) -> None:
         self.period_s = period_s
         self.peak_rss = 0
+        self.peak_by_pid: dict[int, int] = {}  # each process's own peak RSS
+        self.role: dict[int, str] = {}  # pid → what it runs (`gridswarm` subcommand: agent, coordinator, record)
         self.peak_processes = 0
         self._cpu: dict[int, float] = {}
         self._procs: dict[int, psutil.Process] = {}
@@ -193,7 +198,11 @@ class SwarmSampler:
             with contextlib.suppress(psutil.Error):
                 with proc.oneshot():
                     t = proc.cpu_times()
-                    rss += proc.memory_info().rss
+                    mine = proc.memory_info().rss
+                    if child.pid not in self.role:
+                        self.role[child.pid] = next((w for w in proc.cmdline() if w in ROLES), "other")
+                rss += mine
+                self.peak_by_pid[child.pid] = max(self.peak_by_pid.get(child.pid, 0), mine)
                 self._cpu[child.pid] = t.user + t.system
         self.peak_rss = max(self.peak_rss, rss)
         self.peak_processes = max(self.peak_processes, len(self._procs))

@@ -19,7 +19,8 @@ def run(script: str, *args: str, timeout_s: float = 170) -> subprocess.Completed
                           timeout=timeout_s, check=False)
 
 
-@pytest.mark.parametrize("script", ["lockstep.py", "messaging.py", "scale.py", "peers/run.py", "realtime.py"])
+@pytest.mark.parametrize("script", ["lockstep.py", "messaging.py", "scale.py", "peers/run.py", "realtime.py",
+                                    "memory.py"])
 def test_help(script: str) -> None:
     proc = run(script, "--help")
     assert proc.returncode == 0, proc.stderr
@@ -113,3 +114,13 @@ def test_realtime_shards_quick() -> None:
         assert 0 <= r["late_mean"] <= r["late_worst"] <= 1 and r["steps"] == 40 and r["peak_rss_mb"] > 0
     kept = [r["n"] for r in rows.values() if r["late_mean"] <= 0.01]
     assert report["shards_keep_up_n"] == max((n for n in kept if n == 16), default=None)
+
+
+def test_memory_quick() -> None:
+    proc = run("memory.py", "--quick", "--json")
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    agents, coordinator = report["peak_mb"]["agent"], report["peak_mb"]["coordinator"]
+    assert agents["processes"] == 2 and coordinator["processes"] == 1 and report["baseline_mb"] > 10
+    assert agents["min"] <= agents["max"] and agents["ratio"] == round(agents["max"] / report["baseline_mb"], 2)
+    assert report["links_unsent"] == 0  # 399 senders fit in one report

@@ -46,8 +46,11 @@ NOT_REFERENCES = re.compile(r"^(OUT|run|peers|tests/test_compose\.py$|gridswarm/
 
 
 def test_comments_and_docstrings_name_files_that_exist() -> None:
+    # the project's own files: not git's, not build output, not a hidden folder (the peers benchmark's venvs,
+    # benchmarks/peers/.venv-*, hold third-party code whose comments name its own files)
     sources = [p for pattern in ("*.py", "*.toml", "*.sh") for p in ROOT.glob(f"**/{pattern}")
-               if ".git" not in p.parts and "build" not in p.parts]
+               if "build" not in p.relative_to(ROOT).parts
+               and not any(part.startswith(".") for part in p.relative_to(ROOT).parts)]
     stale = [f"{src.relative_to(ROOT)}:{i}: {name}"
              for src in sources
              for i, line in enumerate(src.read_text(errors="replace").splitlines(), 1)
