@@ -82,7 +82,12 @@ def test_a_swarm_run_equals_the_engine_with_every_agent_in_its_own_container(ima
         (recorder,) = _tasks("recorder")
         docker("cp", f"{recorder}:/data/{run_id}", str(tmp_path / "run"))
         containers = hostnames(_tasks("kuramoto"))
-        assert _states("kuramoto") == ["Complete"] * AGENTS
+        # an agent leaves once the coordinator has ended the run, so its task may still be closing its session
+        # when the coordinator's and the recorder's are complete: wait for it, within the run's deadline
+        while _states("kuramoto") != ["Complete"] * AGENTS and time.monotonic() < deadline:
+            time.sleep(1)
+        assert _states("kuramoto") == ["Complete"] * AGENTS, docker("service", "logs", f"{STACK}_kuramoto",
+                                                                     check=False).stdout[-2000:]
 
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["state"] == "done" and summary["run_id"] == run_id
