@@ -7,8 +7,9 @@ cut off by closing the session.
 
 ``receive --path bare|gridswarm``: listens (the hub), counts samples in a callback and reports the receive
 rate between the first and the last one. Both paths take ``payload.to_bytes()`` and a clock reading per
-sample; ``gridswarm`` additionally does exactly what an agent's state subscriber does (`gridswarm.runtime.agent`):
-``NeighbourTable.on_sample(str(key_expr), payload)`` — decode, validation, link statistics, table update.
+sample; ``gridswarm`` instead calls the callback an agent's state subscriber has (`gridswarm.runtime.agent`):
+``NeighbourTable.on_zenoh(sample)`` — key and payload off the sample, decode, validation, link statistics,
+table update.
 """
 
 from __future__ import annotations
@@ -84,7 +85,7 @@ def receive(hub: str, count: int, path: str) -> dict[str, object]:
         c.tick()
 
     def gridswarm(sample: zenoh.Sample) -> None:
-        table.on_sample(str(sample.key_expr), sample.payload.to_bytes())
+        table.on_zenoh(sample)
         c.tick()
 
     callback: Callable[[zenoh.Sample], None] = {"bare": bare, "gridswarm": gridswarm}[path]

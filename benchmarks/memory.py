@@ -29,6 +29,8 @@ import zenoh
 from _common import HERE, SwarmSampler, bare_config, free_endpoint, launch_run, machine, table
 from rich.console import Console
 
+from gridswarm.config.scenario import load_scenario
+
 SCENARIO = HERE.parent / "scenarios" / "kuramoto.toml"
 GOAL_MB = 200.0
 BASELINE_S = 2.0
@@ -60,8 +62,9 @@ def baseline_mb() -> float:
             try:
                 peak = max(peak, ps.memory_info().rss)
             except psutil.Error:
-                break
+                break  # it is exiting: its code is waited for below
             time.sleep(0.02)
+        proc.wait(30)
     if proc.returncode != 0:
         raise RuntimeError(f"the bare zenoh-python process exited with {proc.returncode}")
     return peak / 2**20
@@ -70,8 +73,9 @@ def baseline_mb() -> float:
 def swarm(n: int, hosts: int, record: bool) -> dict[str, Any]:
     """Peak RSS per process of one run, by role."""
     steps = 20 if record else 2
+    dt = load_scenario(SCENARIO).run.dt
     overrides = [f"kuramoto.n={n}", f"launch.agents_per_process={-(-n // hosts)}", "launch.batch=true",
-                 f"run.duration={steps * 0.01}", f"record.enabled={str(record).lower()}",
+                 f"run.duration={steps * dt}", f"record.enabled={str(record).lower()}",
                  "timing.join_timeout_s=300", "timing.step_timeout_s=300", "timing.end_timeout_s=120"]
     sampler = SwarmSampler()
     _, summary, total = launch_run(SCENARIO, "lockstep", overrides, 1800, sampler)

@@ -37,9 +37,9 @@ class Listens(ABC):
     def rows(self, idx: np.ndarray) -> np.ndarray:
         """(len(idx), n) bool: the rows ``idx`` (an int index array), written anew on each call."""
 
+    @abstractmethod
     def degree(self) -> np.ndarray:
         """(n,) int: how many agents each one listens to."""
-        return np.array([int(self.rows(np.array([i])).sum()) for i in range(self.n)])
 
     def dense(self) -> np.ndarray:
         """The whole (n, n) matrix: for runners that hold every row anyway (the engine, a network plan)."""

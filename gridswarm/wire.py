@@ -230,7 +230,7 @@ def compiled_decode(payload: bytes) -> Envelope | None:
     decoder, names = _compiled()
     try:
         env = decoder.decode(payload)
-    except (msgspec.DecodeError, msgspec.ValidationError):
+    except REFUSED:
         return None
     return Envelope(names[type(env)], env.src, env.seq, env.t_sim, env.t_pub, _asdict(env.body))
 
@@ -305,25 +305,44 @@ def _compilable(spec: MessageType) -> bool:
 
 
 @functools.cache
+def _envelope_struct(name: str) -> type[msgspec.Struct]:
+    """The msgspec struct of one compilable type's envelope, tagged by its ``type``; built once per type (a type is
+    never registered differently, so it cannot go stale)."""
+    spec = _TYPES[name]
+    body = msgspec.defstruct(f"{spec.name}/body", [(n, _field_type(f)) for n, f in spec.fields.items()],
+                             forbid_unknown_fields=True)
+    return msgspec.defstruct(
+        f"{spec.name}/envelope",
+        [("v", Literal[SCHEMA_VERSION]), ("src", str), ("seq", _integer(0, None)),
+         ("t_sim", Annotated[float, msgspec.Meta(ge=-_FLOAT_MAX, le=_FLOAT_MAX)]),
+         ("t_pub", _integer(0, _T_PUB_MAX)), ("body", body)],
+        tag_field="type", tag=spec.name, forbid_unknown_fields=True)
+
+
+@functools.cache
 def _compiled() -> tuple[msgspec.msgpack.Decoder, dict[type, str]]:
     """One msgspec decoder for every compilable registered type, tagged by the envelope's ``type``; rebuilt when a
     type is registered. Unknown fields are refused, so what it accepts the reference accepts as well, with the
     same values (tests/unit/test_fuzz_wire.py holds it to that)."""
-    structs = {}
-    for spec in _TYPES.values():
-        if not _compilable(spec):
-            continue
-        body = msgspec.defstruct(f"{spec.name}/body", [(n, _field_type(f)) for n, f in spec.fields.items()],
-                                 forbid_unknown_fields=True)
-        structs[msgspec.defstruct(
-            f"{spec.name}/envelope",
-            [("v", Literal[SCHEMA_VERSION]), ("src", str), ("seq", _integer(0, None)),
-             ("t_sim", Annotated[float, msgspec.Meta(ge=-_FLOAT_MAX, le=_FLOAT_MAX)]),
-             ("t_pub", _integer(0, _T_PUB_MAX)), ("body", body)],
-            tag_field="type", tag=spec.name, forbid_unknown_fields=True)] = spec.name
+    structs = {_envelope_struct(spec.name): spec.name for spec in _TYPES.values() if _compilable(spec)}
     if not structs:  # nothing registered yet: a decoder that refuses everything sends all to the reference
         structs[msgspec.defstruct("none/envelope", [], tag_field="type", tag="")] = ""
     return msgspec.msgpack.Decoder(Union[tuple(structs)]), structs  # noqa: UP007
+
+
+def typed_decoder(type_name: str) -> msgspec.msgpack.Decoder | None:
+    """The compiled decoder of one registered type alone, for a receiver that expects just that type (a neighbour
+    table): its ``decode`` gives the envelope as a struct — ``src``, ``seq``, ``t_sim``, ``t_pub``, and the body's
+    fields as attributes of ``body`` — with no `Envelope` or body dict built. It accepts what `compiled_decode`
+    accepts of that type, and raises ``msgspec.DecodeError`` / ``ValidationError`` on anything else (then
+    `decode` decides). None for a type the compiled decoders cannot take exactly."""
+    spec = _TYPES.get(type_name)
+    if spec is None or not _compilable(spec):
+        return None
+    return msgspec.msgpack.Decoder(_envelope_struct(type_name))
+
+
+REFUSED = (msgspec.DecodeError, msgspec.ValidationError)  # what a compiled decoder raises where it refuses
 
 
 @dataclass

@@ -5,8 +5,10 @@
   goes on in the same file. The coordinator resumes it (`gridswarm.coordinator.utility.restarts`).
 * ``faults.schedule``: kill or freeze an agent's process, or restart the router, at a simulated time (``t``, or
   drawn from ``run.seed`` in ``t_window``). The launcher learns simulated time from a small observer session of
-  its own that hears the coordinator — the ticks in lockstep, the run announcement's epoch in real time — and
-  acts from its supervision loop (every 50 ms). What follows a kill is the loss policy; a freeze ends after
+  its own that hears the coordinator — the ticks in lockstep, the run announcement's epoch in real time (asked
+  for, until it has it, in case it connected after the announcement went out) — and acts from its supervision
+  loop (every 50 ms). A scheduled fault that never fired (the run ended first, or its time was never heard) is
+  listed in the summary with why. What follows a kill is the loss policy; a freeze ends after
   ``for_s`` wall seconds (SIGCONT); the router is down for ``for_s`` (default 1 s), then listens again on the same
   endpoint. Wall seconds, because a lockstep run does not advance while a process is frozen.
 """
@@ -36,6 +38,7 @@ if TYPE_CHECKING:
     from gridswarm.coordinator.launch.launcher import Swarm
 
 ROUTER_DOWN_S = 1.0  # a router_restart without for_s
+ASK_EVERY_S = 0.25  # real time: how often an observer without the run's epoch asks the coordinator for it
 _NOT_RESPAWNED = ("coordinator", "recorder")  # their loss ends the run whatever the policy
 
 
@@ -98,6 +101,10 @@ class SimTime:
         self._pace: dict[str, Any] | None = None  # the newest coord.pace not yet taken by `pace`
         self._subs = [self.session.declare_subscriber(coord_key(scenario.run.name, ch), self._on_coord)
                       for ch in ("run", "tick", "pace")]
+        # the announcement is put once, when the coordinator has its participants — not this observer, which it
+        # does not wait for: one that connected later asks the coordinator's queryable for it
+        self._run_key = coord_key(scenario.run.name, "run") if scenario.mode == "realtime" else None
+        self._asked_at = -ASK_EVERY_S
 
     def _on_coord(self, sample: zenoh.Sample) -> None:
         from gridswarm import messages
@@ -116,16 +123,28 @@ class SimTime:
         elif env.type == messages.PACE.name:
             self._pace = env.body
 
+    def _on_reply(self, reply: zenoh.Reply) -> None:
+        if reply.ok is not None:
+            self._on_coord(reply.ok)
+
+    def _ask_for_epoch(self) -> None:
+        """Ask again for the announcement (non-blocking: the answer comes to `_on_reply` on Zenoh's thread)."""
+        now = time.monotonic()
+        if self._run_key is not None and now - self._asked_at >= ASK_EVERY_S:
+            self._asked_at = now
+            self.session.get(self._run_key, self._on_reply)
+
     def pace(self) -> dict[str, Any] | None:
         """The newest ``coord.pace`` body since the last call (real time falling behind, or back on schedule)."""
         pace, self._pace = self._pace, None
         return pace
 
     def now(self) -> float | None:
-        """Simulated s, or None before the run has started."""
+        """Simulated s, or None before the run has started (or, in real time, before its epoch is known)."""
         if self._epoch is not None:
             epoch_s, speed = self._epoch
             return (time.time() - epoch_s) * speed if time.time() >= epoch_s else None
+        self._ask_for_epoch()
         return self._t_tick
 
     def close(self) -> None:
@@ -145,6 +164,7 @@ class Faults:
         self.plan = planned(swarm.scenario)
         self.respawns: list[dict[str, Any]] = []
         self.fired: list[dict[str, Any]] = []
+        self._last_t: float | None = None  # the newest simulated time heard: why a fault never fired
         self.time: SimTime | None = None
         self._restarts: Counter[str] = Counter()
         self._later: list[tuple[float, Callable[[], None]]] = []  # (monotonic s, undo: thaw, router back)
@@ -189,6 +209,8 @@ class Faults:
             self._later.remove(item)
             item[1]()
         t = self.now()
+        if t is not None:
+            self._last_t = t
         while t is not None and len(self.fired) < len(self.plan) and self.plan[len(self.fired)].t <= t:
             self._fire(self.plan[len(self.fired)], t)
 
@@ -255,4 +277,11 @@ class Faults:
             self.time = None
 
     def report(self) -> dict[str, Any]:
-        return {"respawns": self.respawns, "scheduled": self.fired}
+        """Respawns, the scheduled faults as they fired, and those that never did, with why."""
+        if self._last_t is None:
+            why = "the launcher never heard the run's simulated time"
+        else:
+            why = f"the run ended first (last heard at t = {self._last_t:.3f} s)"
+        never = [{"action": p.action, "target": p.target, "t": round(p.t, 6), "why": why}
+                 for p in self.plan[len(self.fired):]]
+        return {"respawns": self.respawns, "scheduled": self.fired, "never_fired": never}

@@ -67,6 +67,9 @@ def print_summary(summary: dict[str, Any], out: Path, console: Console | None = 
             "(launch.agents_per_process with launch.batch = true), a larger run.dt or fewer agents[/yellow]")
     elif late is not None:
         console.print(f"real time kept up: {late[0]:.1%} of steps late (worst process {late[1]:.1%})")
+    for p in summary.get("faults", {}).get("never_fired", []):
+        console.print(f"[yellow]scheduled fault never fired: {p['action']} {p['target'] or 'router'} at t = "
+                      f"{p['t']:g} s — {p['why']}[/yellow]")
     unsent = [a for a in agents if a.get("links_unsent")]
     if unsent:
         console.print(

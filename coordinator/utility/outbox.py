@@ -3,7 +3,9 @@ signs, and counted per key — the counts its closing ``coord.status`` carries, 
 
 In real time, references are published at t = 0 and when they change, so a viewer that attaches later without a
 recorder to catch up from would not know the ones in force: a queryable on the ``ref`` key answers with them, as
-a ``coord.ref`` message.
+a ``coord.ref`` message. Likewise the run announcement is put once: a queryable on the ``run`` key answers with it
+once made, for an observer that was not yet connected then (the launcher's clock for scheduled faults, which in
+real time has only the announcement's epoch to go by).
 
 Threads: the driver's (the lockstep and real-time drives, resumes, the end) puts; Zenoh's answers the query,
 reading only the one tuple the driver replaces whole. Congestion control is BLOCK: a lost tick or announcement
@@ -35,10 +37,15 @@ class Outbox:
         self._credentials = credentials
         self.published: Counter[str] = Counter()
         self._refs_now: tuple[int, float, dict[str, float]] = (0, 0.0, dict(refs))  # seq, t_sim, refs
-        self._refs_query = session.declare_queryable(coord_key(run, "ref"), self._on_refs_query)
+        self._run_now: bytes | None = None  # the announcement, once put
+        self._queryables = [session.declare_queryable(coord_key(run, "ref"), self._on_refs_query),
+                            session.declare_queryable(coord_key(run, "run"), self._on_run_query)]
 
     def put(self, channel: str, type_: str, seq: int, t_sim: float, body: dict[str, Any]) -> None:
-        self._send(channel, encode(type_, COORDINATOR, seq, t_sim, body))
+        payload = encode(type_, COORDINATOR, seq, t_sim, body)
+        if channel == "run":
+            self._run_now = payload  # kept before it goes out: whoever asks after hearing it gets it too
+        self._send(channel, payload)
         self.published[str(self._pubs[channel].key_expr)] += 1
         if "refs" in body:  # ticks, references and events all carry the ones in force
             self._refs_now = (seq, t_sim, dict(body["refs"]))
@@ -47,6 +54,11 @@ class Outbox:
         seq, t_sim, refs = self._refs_now
         payload = encode(messages.REF.name, COORDINATOR, seq, t_sim, {"refs": refs})
         query.reply(query.key_expr, payload, attachment=self._mac(payload))
+
+    def _on_run_query(self, query: zenoh.Query) -> None:
+        payload = self._run_now
+        if payload is not None:  # before the announcement there is nothing to say: the asker asks again
+            query.reply(query.key_expr, payload, attachment=self._mac(payload))
 
     def status(self, state: str, agents: Iterable[str], reason: str, t_end: float) -> None:
         """The end (or abort) of the run, with this coordinator's own counts, which include this very message."""
@@ -63,7 +75,8 @@ class Outbox:
         self._pubs[channel].put(payload, attachment=self._mac(payload))
 
     def undeclare(self) -> None:
-        self._refs_query.undeclare()
+        for queryable in self._queryables:
+            queryable.undeclare()
         for pub in self._pubs.values():
             pub.undeclare()
         self._pubs.clear()

@@ -110,10 +110,7 @@ class Agent:
         s, run = self.session, self.run
         for ch, table in self.tables.items():
             if isinstance(table, NeighbourTable):  # on the board, the coordinator's tick brings the neighbours
-                self._declared.append(s.declare_subscriber(
-                    family_keys(run, self.family.name, ch),
-                    lambda smp, t=table: t.on_sample(str(smp.key_expr), smp.payload.to_bytes(), mac_of(smp)),
-                ))
+                self._declared.append(s.declare_subscriber(family_keys(run, self.family.name, ch), table.on_zenoh))
         self._declared += [
             s.declare_subscriber(coord_key(run, "tick"), self._on_tick),
             s.declare_subscriber(coord_key(run, "run"), self._on_run),

@@ -1,9 +1,11 @@
 """The neighbour table: what the agents of one process know of their in-neighbours on one channel.
 
-Filled from Zenoh callbacks. Per neighbour it keeps the last few values by seq (lockstep asks for exactly step
-k−1, which a fast neighbour may already have overtaken with step k), the newest value and when it came, and
-link statistics per (receiving agent, source). Every sample passes `gridswarm.wire.decode` and the sender's
-seq window (`gridswarm.security.seqwindow`); a bad one is counted per source and reason and never raised. With
+Filled from Zenoh callbacks. Per neighbour it keeps the values of its last few seqs — none more than ``history``
+behind the newest stored (lockstep asks for exactly step k−1, which a fast neighbour may already have overtaken
+with step k) — the newest value and when it came, and link statistics per (receiving agent, source). Every
+sample passes `gridswarm.wire.decode` (a neighbour's state as senders write it: the same compiled decoder, read
+straight into its struct) and the sender's seq window (`gridswarm.security.seqwindow`); a bad one is counted per
+source and reason and never raised. With
 emulated impairments (`gridswarm.impair`) each receiving row gets its own fate per message and its own choice of
 value (see that module for the rules).
 """
@@ -14,6 +16,7 @@ import threading
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from itertools import compress
+from operator import attrgetter
 from typing import Any
 
 import numpy as np
@@ -23,10 +26,10 @@ from gridswarm.errors import StepTimeoutError
 from gridswarm.impair import Impairment
 from gridswarm.names import COORDINATOR, split_key
 from gridswarm.runtime.links import LinkStats, report
-from gridswarm.security.auth import Credentials, authentic
+from gridswarm.security.auth import Credentials, authentic, mac_of
 from gridswarm.security.seqwindow import Seq, SeqWindow
 from gridswarm.state_board import parse_entry, read_only
-from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, DropCounter, Rejected
+from gridswarm.wire import MAX_PAYLOAD_BYTES, REFUSED, Drop, DropCounter, Rejected, typed_decoder
 
 Values = tuple[float, ...]
 _TAKE = Seq.TAKE
@@ -64,8 +67,10 @@ class NeighbourTable:
         self.rows = list(rows) if rows is not None else list(range(self.listens.shape[0]))
         self.neighbours = [int(j) for j in np.flatnonzero(self.listens.any(axis=0))]
         self.neighbour_ids = {self.ids[j] for j in self.neighbours}
+        self._neighbour_column = {self.ids[j]: j for j in self.neighbours}
         self.fields = list(fields)
         self._field = self.fields[0] if len(self.fields) == 1 else None  # the common one-field channel, unlooped
+        self._get = attrgetter(*self.fields)  # the values off a compiled body struct
         self.expected_type = expected_type
         self.batch_type = expected_type + BATCH_SUFFIX
         self.channel = channel
@@ -76,6 +81,8 @@ class NeighbourTable:
         self.batches = dict(batches or {})
         self.credentials = credentials
         self.window = SeqWindow(signed=credentials is not None)
+        # the fast path decodes straight into the expected type's struct; a signed run checks the MAC first
+        self._typed = typed_decoder(expected_type) if credentials is None else None
         self.received = 0
         # unimpaired, every agent of this process hears a sender's message at the same moment, so its link from
         # that sender has the same statistics for all of them: one object per sender, shared — a shard host of n
@@ -106,38 +113,71 @@ class NeighbourTable:
         self._heard = np.zeros(n_all, dtype=bool)
 
     # -- the callback side -------------------------------------------------------------------------------
+    def on_zenoh(self, sample: Any) -> None:
+        """The subscriber callback: a Zenoh sample of this channel (its attachment is the MAC on a signed run)."""
+        self.on_sample(str(sample.key_expr), sample.payload.to_bytes(),
+                       mac_of(sample) if self.credentials is not None else None)
+
     def on_sample(self, key_expr: str, payload: bytes, mac: bytes | None = None) -> None:
         recv_ns = time.time_ns()
         source = self._sources.get(key_expr)
         if source is None:
             source = self._source_of(key_expr)
+        typed = self._typed
+        if typed is not None and len(payload) <= self.max_bytes:
+            # nearly every message: a neighbour's state, exactly as senders write it, read straight off the
+            # compiled struct; anything else — or anything it refuses — takes the full path, which names the reason
+            try:
+                env = typed.decode(payload)
+            except REFUSED:
+                env = None
+            j = self._neighbour_column.get(env.src) if env is not None else None
+            if j is not None and env.src == source:
+                body, seq = env.body, env.seq
+                values = (float(self._get(body)),) if self._field else tuple(map(float, self._get(body)))
+                with self._lock:
+                    if not self.window.take_next(source, seq):  # a replay, a jump, a restart: judged in full
+                        self._admit(source, seq, env.t_sim, env.t_pub, ((source, values),), recv_ns)
+                        return
+                    self._store(j, seq, env.t_sim, env.t_pub, values, recv_ns)
+                    if self._waiting:
+                        self._cond.notify_all()
+                return
+        self._on_sample_checked(source, key_expr, payload, mac, recv_ns)
+
+    def _on_sample_checked(self, source: str, key_expr: str, payload: bytes, mac: bytes | None, recv_ns: int) -> None:
         # decoding is pure: done outside the lock, so the agent loop is never held up by it
-        batch = None
         try:
             if source not in self.column:
                 raise Rejected(Drop.UNKNOWN_SOURCE, key_expr)
             env = authentic(payload, mac, source, self.credentials, self.max_bytes)
             if env.type == self.expected_type:
                 body = env.body
-                values = (float(body[self._field]),) if self._field else tuple([float(body[f]) for f in self.fields])
+                entries = ((source, tuple([float(body[f]) for f in self.fields])),)
             elif env.type == self.batch_type and source in self.batches:
-                batch = unbatch(env.body, self.fields, self.batches[source])
+                entries = unbatch(env.body, self.fields, self.batches[source])
             else:
                 raise Rejected(Drop.UNKNOWN_TYPE, f"{env.type} on a {self.expected_type} channel")
         except Rejected as exc:
             with self._lock:
                 self.drops.count(source, exc.reason, exc.detail)
             return
+        self._admit(source, env.seq, env.t_sim, env.t_pub, entries, recv_ns)
+
+    def _admit(self, source: str, seq: int, t_sim: float, t_pub: int, entries: Iterable[tuple[str, Values]],
+               recv_ns: int) -> None:
+        """A valid message of ``source`` (one agent's values, or its shard's batch): through the seq window into
+        the table."""
         with self._lock:  # the bare lock (C), not the condition's Python-level context manager
-            verdict = self.window.admit(source, env.seq)
+            verdict = self.window.admit(source, seq)
             if verdict is not _TAKE:
                 if isinstance(verdict, Drop):
-                    self.drops.count(source, verdict, f"seq {env.seq}, newest {self.window.newest(source)}")
+                    self.drops.count(source, verdict, f"seq {seq}, newest {self.window.newest(source)}")
                     return
-                self._forget_values([source] if batch is None else [agent for agent, _ in batch])
-            for agent, vals in ((source, values),) if batch is None else batch:
+                self._forget_values([agent for agent, _ in entries])
+            for agent, vals in entries:
                 if agent in self.neighbour_ids:  # others are legitimate, just not listened to
-                    self._store(self.column[agent], env.seq, env.t_sim, env.t_pub, vals, recv_ns)
+                    self._store(self.column[agent], seq, t_sim, t_pub, vals, recv_ns)
             if self._waiting:
                 self._cond.notify_all()
 
@@ -168,6 +208,7 @@ class NeighbourTable:
             self.drops.count(self.ids[j], Drop.DUPLICATE, f"seq {seq}")
             return
         past[seq] = values
+        past.pop(seq - self.history, None)  # in order, the one to go: a dict pop, not a min() over the keys
         if len(past) > self.history:
             del past[min(past)]
         latest = self._latest.get(j)
@@ -176,9 +217,9 @@ class NeighbourTable:
             self._heard_ns[j] = recv_ns
         self.received += 1
         transport_ms = (recv_ns - t_pub) / 1e6
-        if self.impair is None:
-            for link in self._links_of[j]:
-                link.observe(seq, transport_ms)
+        shared = self._shared.get(j)
+        if shared is not None:  # unimpaired
+            shared.observe(seq, transport_ms)
             return
         self._store_impaired(j, seq, t_sim, values, recv_ns, transport_ms)
 

@@ -68,12 +68,19 @@ class SeqWindow:
         self._newest: dict[str, int] = {}
         self._held: dict[str, int] = {}
 
-    def admit(self, source: str, seq: int, horizon: int | None = None) -> Drop | Seq:
+    def take_next(self, source: str, seq: int) -> bool:
+        """Take ``seq`` if it is ahead of the sender's newest, inside the window — nearly every message, the one case
+        where `judge`'s verdict is `Seq.TAKE` whatever the horizon or signing — and say so; else change nothing
+        (then `admit` judges it)."""
         newest = self._newest.get(source, NOTHING)
-        if horizon is None and NOTHING < newest < seq <= newest + REPLAY_WINDOW:
-            # the sender's next seq, nearly every message: what `judge` says of it, without building its tuple
+        if NOTHING < newest < seq <= newest + REPLAY_WINDOW:
             self._newest[source] = seq
-            return _TAKE
+            return True
+        return False
+
+    def admit(self, source: str, seq: int, horizon: int | None = None) -> Drop | Seq:
+        if horizon is None and self.take_next(source, seq):
+            return _TAKE  # what `judge` says of it, without building its tuple
         verdict, self._newest[source], self._held[source] = judge(
             seq, self._newest.get(source, NOTHING), self._held.get(source, NOTHING), self.signed, horizon)
         return verdict

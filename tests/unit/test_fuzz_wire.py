@@ -1,7 +1,7 @@
 """The wire decoder fuzzed (11 500 generated cases in all): random bytes, truncated and mutated msgpack, deep
 nesting, huge arrays, wrong types, NaN/inf, extreme values. Whatever arrives, `decode` returns an `Envelope` or
-raises `Rejected` — nothing else; and what its compiled decoder accepts, the plain-Python reference accepts
-with the very same values."""
+raises `Rejected` — nothing else; and what its compiled decoders accept (all types at once, or the one a neighbour
+table expects), the plain-Python reference accepts with the very same values."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import math
 import os
 
 import msgpack
+import msgspec
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -17,6 +18,7 @@ from gridswarm.agents.kuramoto import STATE
 from gridswarm.batch import batch_type
 from gridswarm.runtime.neighbours import NeighbourTable
 from gridswarm.wire import (
+    REFUSED,
     Envelope,
     Field,
     MessageType,
@@ -26,6 +28,7 @@ from gridswarm.wire import (
     decode,
     encode,
     register,
+    typed_decoder,
 )
 
 pytestmark = pytest.mark.timeout(300)
@@ -130,12 +133,27 @@ def test_the_compiled_decoder_accepts_only_what_the_reference_does(type_: str, e
     except (OverflowError, ValueError, TypeError):
         return
     fast = compiled_decode(payload)
+    typed = _typed(type_, payload)
+    assert (typed is None) == (fast is None or fast.type != type_)  # one type's decoder: that type's verdicts
     if fast is None:
         return  # the reference alone decides: nothing to compare
     reference = checked_decode(payload)  # raises if the compiled decoder let through what the reference refuses
     assert fast == reference
     assert [type(v) for v in fast.body.values()] == [type(v) for v in reference.body.values()]
     assert type(fast.t_sim) is float and fast.t_sim == reference.t_sim
+    if typed is not None:
+        body = msgspec.structs.asdict(typed.body)
+        assert (typed.src, typed.seq, typed.t_sim, typed.t_pub, body) == reference[1:]
+        assert [type(v) for v in body.values()] == [type(v) for v in reference.body.values()]
+
+
+def _typed(type_: str, payload: bytes) -> msgspec.Struct | None:
+    decoder = typed_decoder(type_)
+    assert decoder is not None  # every type here is one the compiled decoders take
+    try:
+        return decoder.decode(payload)
+    except REFUSED:
+        return None
 
 
 def test_genuine_messages_take_the_compiled_path() -> None:
@@ -143,6 +161,7 @@ def test_genuine_messages_take_the_compiled_path() -> None:
     for type_, body in GOOD_BODIES.items():
         payload = encode(type_, "kuramoto/1", 7, 0.07, body)
         assert compiled_decode(payload) == checked_decode(payload) == decode(payload)
+        assert _typed(type_, payload) is not None
     unusual = msgpack.packb({**GOOD, "extra": {1: 2}})  # refused by both: msgpack's strict map keys
     assert compiled_decode(unusual) is None
     with pytest.raises(Rejected):

@@ -111,3 +111,42 @@ def test_a_link_reports_least_size_is_never_more_than_its_encoded_size() -> None
     for row, links in enumerate(table.link_reports()):
         sent = len(encode(LINKS.name, ids[row], 1, 0.0, {**links, "channel": "state"}))
         assert floor[row] <= sent <= floor[row] + 400 + 25 * listens[row].sum()
+
+
+def _stream() -> list[tuple[str, bytes]]:
+    """In order, a gap, a duplicate, a late one, one older than the history, an int phase, a forged jump then the
+    sender's real restart, a lie about the sender, a stranger, a non-neighbour, NaN, an extra field."""
+    two, three = "kuramoto/2", "kuramoto/3"
+    out = [(_key(two), _msg(two, s, 0.1 * s)) for s in (0, 1, 2, 5, 5, 4, 9, 10, 11, 12, 13, 3)]
+    out += [(_key(three), encode(STATE.name, three, s, 0.0, {"phase": 2, "omega": 1.0})) for s in (0, 1)]
+    out += [(_key(two), _msg(two, s, 1.0 + s % 3)) for s in (10**6, 10**6 + 1, 10**6 + 2)]
+    out += [(_key(two), _msg(three, 20, 1.0)), ("gs/t/kuramoto/99/state", _msg("kuramoto/99", 0, 1.0)),
+            (_key("kuramoto/5"), _msg("kuramoto/5", 0, 1.0)), (_key(three), _msg(three, 2, math.nan)),
+            (_key(three), encode(STATE.name, three, 3, 0.0, {"phase": 1.0, "omega": 1.0, "x": 1.0}))]
+    return out
+
+
+def test_the_fast_path_leaves_the_table_as_the_full_checks_do() -> None:
+    """A neighbour's state as senders write it skips the Envelope and the Python checks; whatever it refuses takes
+    the full path. Fed the same stream, a table with the fast path and one without end up the same."""
+    from unittest import mock
+
+    fast, full = _table(), _table()
+    full._typed = None  # noqa: SLF001 (the full path alone, as in a signed run)
+    with mock.patch.object(fast, "_on_sample_checked", wraps=fast._on_sample_checked) as checked:  # noqa: SLF001
+        for key, payload in _stream():
+            fast.on_sample(key, payload)
+            full.on_sample(key, payload)
+    assert fast.received == full.received == 16
+    assert fast.drops.by_reason() == full.drops.by_reason() == {
+        "duplicate": 1, "seq_jump": 1, "src_mismatch": 1, "unknown_source": 1, "non_finite": 1}
+    counts = ("src", "received", "lost", "duplicated", "reordered")  # delays are each table's own clock readings
+    assert [fast.link_report()[c] for c in counts] == [full.link_report()[c] for c in counts]
+    assert fast.ages_s().keys() == full.ages_s().keys()
+    for got, want in zip(fast.latest(), full.latest(), strict=True):
+        np.testing.assert_array_equal(got if isinstance(got, np.ndarray) else got["phase"],
+                                      want if isinstance(want, np.ndarray) else want["phase"])
+    # kuramoto/2 after its restart; kuramoto/3's message with an extra field (the full path takes it)
+    assert fast.latest()[0]["phase"][0, 1:3].tolist() == [1.0 + (10**6 + 2) % 3, 1.0]
+    # the full path ran only for what the fast one refused or judged unusual: not for the 10 plain in-order states
+    assert 0 < checked.call_count < len(_stream()) - 10
