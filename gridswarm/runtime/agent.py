@@ -47,7 +47,7 @@ from gridswarm.state_board import BoardInbox, exchange_of, tick_max_bytes
 from gridswarm.timeline import refs_at
 from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, DropCounter, Rejected, encode
 
-LINKS_EVERY = 200  # steps between link reports (and one at the end)
+LINKS_EVERY = 200  # steps between link reports (and one at the end), each process at its own phase of them
 
 
 def _log(text: str) -> None:
@@ -65,6 +65,8 @@ class Agent:
         self.pop = self.family.population(scenario)
         self.ids = list(agent_ids)
         self.rows = [self.pop.index(a) for a in self.ids]
+        # the processes' link reports spread over the period: all in one step would make it late for all of them
+        self._links_phase = self.rows[0] * LINKS_EVERY // self.pop.n
         self.p = self.pop.rows(self.rows)
         self.x = self.pop.x0[np.asarray(self.rows)].copy()
         self.drops = DropCounter(log=lambda s: _log(f"[{', '.join(self.ids)}] {s}"))
@@ -307,7 +309,7 @@ class Agent:
             self._put(self.ids[0], "checkpoint", messages.CHECKPOINT.name, k, k * dt,
                       {"ids": self.ids, "x": self.x.ravel().tolist()})
         self._publish_state(k, k * dt)
-        if k and k % LINKS_EVERY == 0:
+        if k and k % LINKS_EVERY == self._links_phase:
             self._publish_links(k, k * dt)
         self.steps_done = k
 

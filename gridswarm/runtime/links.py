@@ -8,6 +8,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+# np.percentile imports numpy.ma on its first call: 8 ms alone, 25–60 ms when every agent of a swarm makes its first
+# link report in the same real-time step — late, all of them. Imported with the agent, before the run, instead.
+import numpy.ma
+
 _DELAY_WINDOW = 2048  # delays kept per link for the percentiles
 ENTRY_FLOOR_BYTES = 32  # the least one sender's entry of a report takes besides its name's bytes: msgpack's str
 # header (1), four ints (≥ 1 each), three float64 (9 each)
@@ -25,7 +29,7 @@ class LinkStats:
     # a ring of the last delays; a stdlib array, since storing one Python float in it costs a fraction of numpy's
     delays_ms: array = field(default_factory=lambda: array("d", bytes(8 * _DELAY_WINDOW)))
     n_delays: int = 0
-    _pct: tuple[int, tuple[float, float, float]] = (-1, (0.0, 0.0, 0.0))  # (n_delays then, percentiles)
+    computed: tuple[int, tuple[float, float, float]] = (-1, (0.0, 0.0, 0.0))  # `percentiles` last: (n_delays, them)
 
     def observe(self, seq: int, delay_ms: float) -> None:
         self.received += 1
@@ -42,16 +46,31 @@ class LinkStats:
     def percentiles(self) -> tuple[float, float, float]:
         """p50, p99 and max of the kept delays, ms; computed once per new delay (co-hosted agents share a link's
         statistics, and each reports them)."""
-        if self._pct[0] != self.n_delays:
-            self._pct = (self.n_delays, self._percentiles())
-        return self._pct[1]
+        return percentiles([self])[0]
 
-    def _percentiles(self) -> tuple[float, float, float]:
-        d = np.frombuffer(self.delays_ms, dtype=float)[: min(self.n_delays, _DELAY_WINDOW)]
-        if d.size == 0:
-            return (0.0, 0.0, 0.0)
-        p50, p99 = np.percentile(d, [50, 99])
-        return (float(p50), float(p99), float(d.max()))
+    def kept(self) -> np.ndarray:
+        """The delays the percentiles are of (a view of the ring), ms."""
+        return np.frombuffer(self.delays_ms, dtype=float)[: min(self.n_delays, _DELAY_WINDOW)]
+
+
+def percentiles(links: Sequence[LinkStats]) -> list[tuple[float, float, float]]:
+    """p50, p99 and max of each link's kept delays, ms. Links with as many kept delays take one numpy call between
+    them, and a link is computed again only once it has new delays: one call per link cost ≈ 0.15 ms, 5 ms of a
+    10 ms real-time step for an agent with 31 neighbours."""
+    by_size: dict[int, list[LinkStats]] = {}
+    for link in links:
+        if link.computed[0] != link.n_delays:
+            by_size.setdefault(min(link.n_delays, _DELAY_WINDOW), []).append(link)
+    for size, same in by_size.items():
+        if size == 0:
+            for link in same:
+                link.computed = (link.n_delays, (0.0, 0.0, 0.0))
+            continue
+        d = np.stack([link.kept() for link in same])
+        p50, p99 = np.percentile(d, [50, 99], axis=1)
+        for link, a, b, m in zip(same, p50.tolist(), p99.tolist(), d.max(axis=1).tolist(), strict=True):
+            link.computed = (link.n_delays, (a, b, m))
+    return [link.computed[1] for link in links]
 
 
 def report_floor_bytes(listens: np.ndarray, ids: Sequence[str]) -> np.ndarray:
@@ -71,7 +90,7 @@ def report(links: dict[str, LinkStats]) -> dict[str, list]:
     """Body of an ``agent.links`` message."""
     names = sorted(links)
     stats = [links[n] for n in names]
-    pct = [s.percentiles() for s in stats]
+    pct = percentiles(stats)
     return {
         "src": names,
         "received": [s.received for s in stats],

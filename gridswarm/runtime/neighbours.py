@@ -25,7 +25,7 @@ from gridswarm.batch import BATCH_SUFFIX, unbatch
 from gridswarm.errors import StepTimeoutError
 from gridswarm.impair import Impairment
 from gridswarm.names import COORDINATOR, split_key
-from gridswarm.runtime.links import LinkStats, report
+from gridswarm.runtime.links import LinkStats, percentiles, report
 from gridswarm.security.auth import Credentials, authentic, mac_of
 from gridswarm.security.seqwindow import Seq, SeqWindow
 from gridswarm.state_board import parse_entry, read_only
@@ -363,7 +363,7 @@ class NeighbourTable:
         with self._lock:
             order = sorted(self._shared, key=lambda j: self.ids[j])  # reports list senders by agent id
             stats = [self._shared[j] for j in order]
-            pct = [s.percentiles() for s in stats]
+            pct = percentiles(stats)
             columns = {
                 "src": [self.ids[j] for j in order], "received": [s.received for s in stats],
                 "lost": [s.lost for s in stats], "duplicated": [s.duplicated for s in stats],

@@ -150,3 +150,21 @@ def test_the_fast_path_leaves_the_table_as_the_full_checks_do() -> None:
     assert fast.latest()[0]["phase"][0, 1:3].tolist() == [1.0 + (10**6 + 2) % 3, 1.0]
     # the full path ran only for what the fast one refused or judged unusual: not for the 10 plain in-order states
     assert 0 < checked.call_count < len(_stream()) - 10
+
+
+def test_links_with_as_many_delays_share_one_percentile_call_with_numpys_figures_per_link() -> None:
+    from gridswarm.runtime.links import LinkStats, percentiles
+
+    rng = np.random.default_rng(4)
+    links = [LinkStats() for _ in range(7)]
+    for link, count in zip(links, (0, 1, 300, 300, 2048, 5000, 5001), strict=True):  # empty, partial, wrapped rings
+        for seq in range(count):
+            link.observe(seq, float(rng.exponential(2.0)))
+    got = percentiles(links)
+    for link, (p50, p99, worst) in zip(links[1:], got[1:], strict=True):
+        d = link.kept()
+        assert d.size == min(link.n_delays, 2048)
+        assert (p50, p99, worst) == (*np.percentile(d, [50, 99]).tolist(), float(d.max()))  # to the last bit
+    assert got[0] == (0.0, 0.0, 0.0) and links[3].percentiles() == got[3]
+    links[2].observe(300, 99.0)  # a new delay: that link alone is computed again
+    assert percentiles(links)[2][2] == 99.0 and percentiles(links)[3] == got[3]
