@@ -112,7 +112,11 @@ class Agent:
         s, run = self.session, self.run
         for ch, table in self.tables.items():
             if isinstance(table, NeighbourTable):  # on the board, the coordinator's tick brings the neighbours
-                self._declared.append(s.declare_subscriber(family_keys(run, self.family.name, ch), table.on_zenoh))
+                # this process's own states come back through its own subscriber, inside each put, unless told not
+                # to: only worth it where one of its agents listens to another of them (a shard host's neighbours)
+                own = zenoh.Locality.ANY if table.listens[:, self.rows].any() else zenoh.Locality.REMOTE
+                self._declared.append(s.declare_subscriber(family_keys(run, self.family.name, ch), table.on_zenoh,
+                                                           allowed_origin=own))
         self._declared += [
             s.declare_subscriber(coord_key(run, "tick"), self._on_tick),
             s.declare_subscriber(coord_key(run, "run"), self._on_run),

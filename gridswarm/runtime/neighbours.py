@@ -131,12 +131,13 @@ class NeighbourTable:
                 env = typed.decode(payload)
             except REFUSED:
                 env = None
-            j = self._neighbour_column.get(env.src) if env is not None else None
-            if j is not None and env.src == source:
+            if env is not None and env.src == source and source in self.column:
                 body, seq = env.body, env.seq
                 values = (float(self._get(body)),) if self._field else tuple(map(float, self._get(body)))
+                j = self._neighbour_column.get(source)
                 with self._lock:
-                    if not self.window.take_next(source, seq):  # a replay, a jump, a restart: judged in full
+                    if j is None or not self.window.take_next(source, seq):
+                        # an agent heard but not listened to, or a seq the window must judge (replay, jump, restart)
                         self._admit(source, seq, env.t_sim, env.t_pub, ((source, values),), recv_ns)
                         return
                     self._store(j, seq, env.t_sim, env.t_pub, values, recv_ns)
