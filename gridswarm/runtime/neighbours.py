@@ -17,7 +17,7 @@ import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from itertools import compress
 from operator import attrgetter
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -30,6 +30,9 @@ from gridswarm.security.auth import Credentials, authentic, mac_of
 from gridswarm.security.seqwindow import Seq, SeqWindow
 from gridswarm.state_board import parse_entry, read_only
 from gridswarm.wire import MAX_PAYLOAD_BYTES, REFUSED, Drop, DropCounter, Rejected, typed_decoder
+
+if TYPE_CHECKING:
+    import zenoh
 
 Values = tuple[float, ...]
 _TAKE = Seq.TAKE
@@ -113,7 +116,7 @@ class NeighbourTable:
         self._heard = np.zeros(n_all, dtype=bool)
 
     # -- the callback side -------------------------------------------------------------------------------
-    def on_zenoh(self, sample: Any) -> None:
+    def on_zenoh(self, sample: zenoh.Sample) -> None:
         """The subscriber callback: a Zenoh sample of this channel (its attachment is the MAC on a signed run)."""
         self.on_sample(str(sample.key_expr), sample.payload.to_bytes(),
                        mac_of(sample) if self.credentials is not None else None)

@@ -69,9 +69,9 @@ class SeqWindow:
         self._held: dict[str, int] = {}
 
     def take_next(self, source: str, seq: int) -> bool:
-        """Take ``seq`` if it is ahead of the sender's newest, inside the window — nearly every message, the one case
-        where `judge`'s verdict is `Seq.TAKE` whatever the horizon or signing — and say so; else change nothing
-        (then `admit` judges it)."""
+        """Take ``seq`` if it is ahead of the sender's newest, inside the window — nearly every message, and a seq
+        `judge` takes, signed or not, where no horizon applies — and say so; else change nothing (then `admit`
+        judges it)."""
         newest = self._newest.get(source, NOTHING)
         if NOTHING < newest < seq <= newest + REPLAY_WINDOW:
             self._newest[source] = seq
