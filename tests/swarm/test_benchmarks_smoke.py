@@ -122,5 +122,8 @@ def test_memory_quick() -> None:
     report = json.loads(proc.stdout)
     agents, coordinator = report["peak_mb"]["agent"], report["peak_mb"]["coordinator"]
     assert agents["processes"] == 2 and coordinator["processes"] == 1 and report["baseline_mb"] > 10
-    assert agents["min"] <= agents["max"] and agents["ratio"] == round(agents["max"] / report["baseline_mb"], 2)
+    # the ratio is the printed peak over the unrounded baseline (printed to 0.1 MB): ≤ 0.005 off from rounding the
+    # ratio, ≤ 0.003 more from rounding the baseline (the CI once had 75.2 / 41.0 MB printed and 1.84 = 75.2 / 40.9x)
+    assert agents["min"] <= agents["max"]
+    assert agents["ratio"] == pytest.approx(agents["max"] / report["baseline_mb"], abs=0.01)
     assert report["links_unsent"] == 0  # 399 senders fit in one report
