@@ -69,8 +69,7 @@ class NeighbourTable:
         self.listens = read_only(listens)
         self.rows = list(rows) if rows is not None else list(range(self.listens.shape[0]))
         self.neighbours = [int(j) for j in np.flatnonzero(self.listens.any(axis=0))]
-        self.neighbour_ids = {self.ids[j] for j in self.neighbours}
-        self._neighbour_column = {self.ids[j]: j for j in self.neighbours}
+        self._neighbour_column = {self.ids[j]: j for j in self.neighbours}  # listened-to agent → its column
         self.fields = list(fields)
         self._field = self.fields[0] if len(self.fields) == 1 else None  # the common one-field channel, unlooped
         self._get = attrgetter(*self.fields)  # the values off a compiled body struct
@@ -180,7 +179,7 @@ class NeighbourTable:
                     return
                 self._forget_values([agent for agent, _ in entries])
             for agent, vals in entries:
-                if agent in self.neighbour_ids:  # others are legitimate, just not listened to
+                if agent in self._neighbour_column:  # others are legitimate, just not listened to
                     self._store(self.column[agent], seq, t_sim, t_pub, vals, recv_ns)
             if self._waiting:
                 self._cond.notify_all()
@@ -196,7 +195,7 @@ class NeighbourTable:
 
     def _forget_values(self, agents: Iterable[str]) -> None:
         """What these senders said before their stream moved (`Seq.RESTART`): none of it is newer any more."""
-        for j in (self.column[a] for a in agents if a in self.neighbour_ids):
+        for j in (self.column[a] for a in agents if a in self._neighbour_column):
             self._by_seq[j].clear()
             self._latest.pop(j, None)
             for r in self._listeners.get(j, ()):  # impaired only
