@@ -69,6 +69,8 @@ AGENT_STATUS = MessageType(
         "published_by_key": Field("map", required=False, doc="count per key, for the recorder's acknowledgement"),
         "links_unsent": Field("int", lo=0, required=False,
                               doc="link reports not sent: longer than the wire carries (senders past ≈ 1 400)"),
+        "intake_full": Field("int", lo=0, required=False,
+                             doc="real time: steps whose read of the process's queued states found the queue full"),
     },
     "An agent's closing report.",
 )

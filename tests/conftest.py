@@ -46,8 +46,8 @@ def kuramoto() -> Path:
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> object:
     """Outside the ``swarm`` marker a test runs in this process, its fixtures included: it may not open a Zenoh
-    session or start a program (``git``, for a recording's revision, excepted) — so the quick subset stays
-    quick and honest."""
+    session or start a program (``git``, for a recording's revision, and ``fc-list``, which matplotlib runs
+    once per machine to build its font cache, excepted) — so the quick subset stays quick and honest."""
     if item.get_closest_marker("swarm") is not None:
         return (yield)
     import subprocess
@@ -61,7 +61,7 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
 
     def guarded_popen(self: subprocess.Popen, args: object, *a: object, **kw: object) -> None:
         argv = [args] if isinstance(args, str | bytes) else list(args)  # type: ignore[call-overload]
-        if Path(str(argv[0])).name != "git":
+        if Path(str(argv[0])).name not in ("git", "fc-list"):
             refuse(f"starts a process ({argv[0]})")
         popen_init(self, args, *a, **kw)
 

@@ -8,6 +8,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from gridswarm.runtime.intake import STEPS_QUEUED
 from gridswarm.wire import MAX_PAYLOAD_BYTES
 
 
@@ -76,3 +77,9 @@ def print_summary(summary: dict[str, Any], out: Path, console: Console | None = 
             f"[yellow]link reports of {len(unsent)} agents were not sent: each listed more senders than one message "
             f"of {MAX_PAYLOAD_BYTES // 1024} KiB carries (all-to-all beyond ≈ 1 400 agents), so the recording has "
             "no link statistics for them[/yellow]")
+    full = [a for a in agents if a.get("intake_full")]
+    if full:
+        console.print(
+            f"[yellow]the queue of states of {len(full)} agents filled up ({STEPS_QUEUED} steps of every sender's "
+            "states) while they were late: what it dropped counts as lost in their link statistics, though the "
+            "network delivered it[/yellow]")

@@ -38,7 +38,7 @@ def run_summary(scenario: Scenario, exchange: str, state: str, reason: str, *, a
             "state": st.get("state", "lost" if a in lost else "missing"),
             "published": st.get("published", 0), "received": st.get("received", 0),
             "dropped": st.get("dropped", {}), "overruns": st.get("overruns", 0), "steps": st.get("steps", 0),
-            "links_unsent": st.get("links_unsent", 0),
+            "links_unsent": st.get("links_unsent", 0), "intake_full": st.get("intake_full", 0),
         })
     run = scenario.run
     return {

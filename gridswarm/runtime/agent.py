@@ -38,6 +38,7 @@ from gridswarm.names import COORDINATOR, coord_key, family_keys, key
 from gridswarm.participants import Membership, expected_participants, join_timeout
 from gridswarm.plan import ProcessPlan
 from gridswarm.runtime.clock import ABORT, LockstepClock, RealtimeClock, Tick
+from gridswarm.runtime.intake import ARRIVAL, Intake
 from gridswarm.runtime.links import cannot_fit
 from gridswarm.runtime.neighbours import NeighbourTable
 from gridswarm.runtime.resume import Inputs, Resume, parse_resume
@@ -97,6 +98,10 @@ class Agent:
         self._run_over = threading.Event()  # the coordinator's end or abort: it holds every report it will get
         self._aborted = False  # the coordinator aborted the run (before announcing it: a failed join)
         self._declared: list[Any] = []
+        self.realtime = scenario.mode == "realtime"
+        self.intakes: dict[str, Intake] = {}  # real time: per channel, the states queued since the last step
+        # real time: receivers read their queues once per step, so each state asks Zenoh to stamp its arrival
+        self._stamp = ARRIVAL if self.realtime else None
         self.clock: LockstepClock | RealtimeClock | None = None
         self.stepper: TickStepper | None = None  # the board: steps run in the tick callback
         if scenario.mode == "lockstep":
@@ -115,8 +120,13 @@ class Agent:
                 # this process's own states come back through its own subscriber, inside each put, unless told not
                 # to: only worth it where one of its agents listens to another of them (a shard host's neighbours)
                 own = zenoh.Locality.ANY if table.listens[:, self.rows].any() else zenoh.Locality.REMOTE
-                self._declared.append(s.declare_subscriber(family_keys(run, self.family.name, ch), table.on_zenoh,
-                                                           allowed_origin=own))
+                keys = family_keys(run, self.family.name, ch)
+                if self.realtime:  # read once per step by the loop (gridswarm.runtime.intake)
+                    self.intakes[ch] = Intake(s, keys, table, self.pop.n, own,
+                                               log=lambda text: _log(f"[{', '.join(self.ids)}] {text}"))
+                    self._declared.append(self.intakes[ch])
+                else:  # lockstep waits for step k−1's values: a callback per message wakes the loop when they are in
+                    self._declared.append(s.declare_subscriber(keys, table.on_zenoh, allowed_origin=own))
         self._declared += [
             s.declare_subscriber(coord_key(run, "tick"), self._on_tick),
             s.declare_subscriber(coord_key(run, "run"), self._on_run),
@@ -233,11 +243,13 @@ class Agent:
         self._run_event.set()
 
     # -- the loop ----------------------------------------------------------------------------------------
-    def _put(self, agent: str, channel: str, type_: str, seq: int, t_sim: float, body: dict[str, Any]) -> None:
-        self._put_payload(agent, channel, encode(type_, agent, seq, t_sim, body))
+    def _put(self, agent: str, channel: str, type_: str, seq: int, t_sim: float, body: dict[str, Any],
+             stamp: zenoh.TimestampInstrumentation | None = None) -> None:
+        self._put_payload(agent, channel, encode(type_, agent, seq, t_sim, body), stamp)
 
-    def _put_payload(self, agent: str, channel: str, payload: bytes) -> None:
-        self.pubs[(agent, channel)].put(payload, attachment=self._mac(agent, payload))
+    def _put_payload(self, agent: str, channel: str, payload: bytes,
+                     stamp: zenoh.TimestampInstrumentation | None = None) -> None:
+        self.pubs[(agent, channel)].put(payload, attachment=self._mac(agent, payload), timestamp_instrumentation=stamp)
         self.published[self._pub_keys[(agent, channel)]] += 1
         self.carried[agent] += 1
 
@@ -257,6 +269,8 @@ class Agent:
         return self._run_info
 
     def _inputs(self, k: int, wait_s: float) -> Inputs:
+        for intake in self.intakes.values():
+            intake.drain()
         if self.resumed is not None:  # a respawned process's first steps take the values its resume brought
             carried = self.resumed.inputs(k, self.tables, self.rows, lambda: self.family.fields(self.x, self.p))
             if carried is not None:
@@ -273,12 +287,12 @@ class Agent:
         for ch, fields in self.family.fields(self.x, self.p).items():
             if self.batch:
                 type_ = batch_type(self.family.channels[ch]).name
-                self._put(self.ids[0], ch, type_, k, t_sim, batch_body(self.ids, fields))
+                self._put(self.ids[0], ch, type_, k, t_sim, batch_body(self.ids, fields), self._stamp)
                 self.carried.update(self.ids[1:])
                 continue
             type_ = self.family.channels[ch].name
             for a, body in zip(self.ids, bodies(fields), strict=True):
-                self._put(a, ch, type_, k, t_sim, body)
+                self._put(a, ch, type_, k, t_sim, body, self._stamp)
 
     def _publish_links(self, seq: int, t_sim: float) -> None:
         """Each agent's link report per channel; one no receiver could accept (longer than the wire carries) is
@@ -365,6 +379,8 @@ class Agent:
     def report(self, state: str) -> list[dict[str, Any]]:
         """Publish the last link report and each agent's closing status; returns the status bodies."""
         t_end = self.steps_done * self.scenario.run.dt
+        for intake in self.intakes.values():  # what came after the last step counts as received too
+            intake.drain()
         self._publish_links(self.steps_done + 1, t_end)
         received = sum(t.received for t in self.tables.values())
         out = []
@@ -375,6 +391,7 @@ class Agent:
                 "published": self.carried[a], "received": received, "dropped": self.drops.by_reason(),
                 "overruns": self.clock.overruns if self.clock else 0, "steps": self.steps_done,
                 "published_by_key": mine, "links_unsent": self.links_unsent[a],
+                "intake_full": sum(intake.full for intake in self.intakes.values()),
             }
             payload = encode(messages.AGENT_STATUS.name, a, 0, t_end, body)
             self.pubs[(a, "status")].put(payload, attachment=self._mac(a, payload))

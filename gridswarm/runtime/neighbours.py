@@ -120,8 +120,10 @@ class NeighbourTable:
         self.on_sample(str(sample.key_expr), sample.payload.to_bytes(),
                        mac_of(sample) if self.credentials is not None else None)
 
-    def on_sample(self, key_expr: str, payload: bytes, mac: bytes | None = None) -> None:
-        recv_ns = time.time_ns()
+    def on_sample(self, key_expr: str, payload: bytes, mac: bytes | None = None, recv_ns: int | None = None) -> None:
+        """One sample of this channel; ``recv_ns``: when it arrived, if not now (a queue read later, `Intake`)."""
+        if recv_ns is None:
+            recv_ns = time.time_ns()
         source = self._sources.get(key_expr)
         if source is None:
             source = self._source_of(key_expr)
