@@ -15,6 +15,7 @@ On the state board the tick brings every input with it, so the step runs in the 
 
 from __future__ import annotations
 
+import gc
 import itertools
 import os
 import socket
@@ -139,8 +140,12 @@ class Agent:
         # may shed states, but the coordinator waits for every report
         block = zenoh.CongestionControl.BLOCK
         congestion = block if self.scenario.mode == "lockstep" else None
+        # lockstep: a state goes out at once instead of waiting in Zenoh's batching for company it never gets (one
+        # state a step per channel; N = 16 went from 8.8–9.4 to 6.3–7.2 ms/step). Not in real time: there, past
+        # the machine's edge, express states made every agent late on every step (98 % against 25–60 %)
+        express = {ch: not self.realtime for ch in self.family.channels}
         self.pubs = {(a, ch): s.declare_publisher(key(run, a, ch), congestion_control=block if ch == "status"
-                                                  else congestion)
+                                                  else congestion, express=express.get(ch, False))
                      for a in self.ids for ch in channels}
         if self.restartable:  # the process's checkpoints go out on its first agent's key
             checkpoint = key(run, self.ids[0], "checkpoint")
@@ -365,6 +370,12 @@ class Agent:
         """Join, wait for the run, step it, and report — "failed" too, before re-raising what stopped it."""
         self.join()
         self.wait_for_run()
+        if self.realtime:
+            # what setup allocated (the population, the decoders, Zenoh's objects) goes to a generation the
+            # collector never walks again: otherwise every process, doing the same work, reaches a full
+            # collection at the same step, and each shard host of 32 was late 3–4 steps in a row at once
+            gc.collect()
+            gc.freeze()
         try:
             self.loop()
         except BaseException:
