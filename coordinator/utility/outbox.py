@@ -33,9 +33,7 @@ class Outbox:
                  credentials: Credentials | None, refs: dict[str, float]) -> None:
         """``refs``: the references in force before the first message that carries any (the timeline's at 0)."""
         block = zenoh.CongestionControl.BLOCK
-        # express: a tick is the barrier's critical path, and nothing would share its batch
-        self._pubs = {ch: session.declare_publisher(coord_key(run, ch), congestion_control=block, express=True)
-                      for ch in channels}
+        self._pubs = {ch: session.declare_publisher(coord_key(run, ch), congestion_control=block) for ch in channels}
         self._credentials = credentials
         self.published: Counter[str] = Counter()
         self._refs_now: tuple[int, float, dict[str, float]] = (0, 0.0, dict(refs))  # seq, t_sim, refs

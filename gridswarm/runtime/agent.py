@@ -140,12 +140,11 @@ class Agent:
         # may shed states, but the coordinator waits for every report
         block = zenoh.CongestionControl.BLOCK
         congestion = block if self.scenario.mode == "lockstep" else None
-        # lockstep: a state goes out at once instead of waiting in Zenoh's batching for company it never gets (one
-        # state a step per channel; N = 16 went from 8.8–9.4 to 6.3–7.2 ms/step). Not in real time: there, past
-        # the machine's edge, express states made every agent late on every step (98 % against 25–60 %)
-        express = {ch: not self.realtime for ch in self.family.channels}
+        # not express (sent at once, past Zenoh's batching): tried, it took 1.5–2.5 ms off a lockstep step at N = 16
+        # but made every real-time agent past the machine's edge late on every step, and in lockstep it let the
+        # genuine states outrun an attacker's forgeries (benchmarks/README.md, "Express states, tried")
         self.pubs = {(a, ch): s.declare_publisher(key(run, a, ch), congestion_control=block if ch == "status"
-                                                  else congestion, express=express.get(ch, False))
+                                                  else congestion)
                      for a in self.ids for ch in channels}
         if self.restartable:  # the process's checkpoints go out on its first agent's key
             checkpoint = key(run, self.ids[0], "checkpoint")
