@@ -1,9 +1,9 @@
 """Real time's intake: a channel's samples queued by Zenoh and read by the agent loop once per step.
 
 A subscriber callback wakes Python once per message, on a Zenoh thread that must take the GIL from the loop —
-about 1 000 wake-ups per step at N = 32 all-to-all, which is what made real time late past the machine's edge.
-Real time only ever uses the newest value heard, so the loop can just as well read everything queued since the
-last step, in its own thread, right before it needs the values (`Intake.drain`).
+about 1 000 wake-ups per step at N = 32 all-to-all. Real time only ever uses the newest value heard, so the loop
+can just as well read everything queued since the last step, in its own thread, right before it needs the values
+(`Intake.drain`).
 
 What a late read would spoil is the link delay, taken when a message arrives. Zenoh keeps it: senders put their
 states with ``ARRIVAL``, which asks the receiving session to stamp each sample at its receive interception point
