@@ -26,6 +26,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -237,18 +238,19 @@ def main(argv: Sequence[str]) -> None:
     # from there (the relay's own namespace is one of those to delete)
     home = {ns: os.open(f"/proc/{launcher}/ns/{ns}", os.O_RDONLY) for ns in ("mnt", "net")} if launcher else {}
     spec = json.loads(Path(argv[0]).read_text())
-    stop, signals = threading.Event(), []
+    # the handler only records: an Event.set() there deadlocks when the signal lands while this thread holds that
+    # Event's lock inside its own wait (the router did so once, and outlived its launcher)
+    signals: list[int] = []
 
     def on_signal(signum: int, _frame: object) -> None:
         signals.append(signum)
-        stop.set()
 
     signal.signal(signal.SIGINT, on_signal)  # the launcher's stop: it takes the network down itself
     signal.signal(signal.SIGTERM, on_signal)  # the kernel's, as the launcher dies (or anyone's `kill`)
     with Relay([RelayLink.from_dict(d) for d in spec["links"]]) as relay:
         print("ready", *relay.ports, flush=True)
-        while not stop.wait(0.2):
-            pass
+        while not signals:
+            time.sleep(0.2)
         stats = relay.stats()
     if len(argv) > 1:
         Path(argv[1]).write_text(json.dumps(stats, indent=2))
