@@ -6,12 +6,11 @@ For runs across hosts: agents in client mode (``bus.mode = "client"``) connect t
 from __future__ import annotations
 
 import os
-import signal
 import threading
-import time
 
 from gridswarm.bus import Guard, open_session
 from gridswarm.config.scenario import BusConfig
+from gridswarm.lifeline import record_stops, until_stopped
 
 
 def run_router(
@@ -24,18 +23,13 @@ def run_router(
     A router keeps nothing to save and its clients see its sockets close either way, while a graceful close,
     with every client of the run closing at the same moment, can take seconds on a loaded machine — seconds
     of the little time a stopped swarm has to be gone."""
-    # the handler only records: an Event.set() there deadlocks when the signal lands while this thread holds that
-    # Event's lock inside its own wait — a router left running after its launcher's SIGKILL, found by CI
-    stopped: list[int] = []
-    signal.signal(signal.SIGTERM, lambda signum, _frame: stopped.append(signum))
-    signal.signal(signal.SIGINT, lambda signum, _frame: stopped.append(signum))
+    stops = record_stops()
     with open_session(bus, role="router", guard=guard) as session:
         over = " over TLS" if getattr(guard, "tls", None) else ""
         print(f"router {session.zid()} listening on {', '.join(bus.listen or [bus.rendezvous])}{over}", flush=True)
         if ready is not None:
             ready.set()
-        while not stopped:
-            time.sleep(0.2)
+        until_stopped(stops)
         if exit_at_stop:
             print("router stopped", flush=True)
             os._exit(0)

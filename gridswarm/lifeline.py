@@ -18,7 +18,10 @@ import time
 from collections.abc import Iterator, Mapping
 from typing import Any, TextIO
 
-__all__ = ["LAUNCHER_PID", "STOP_SIGNALS", "follow_launcher", "launched_environ", "outlived", "stopped_by"]
+__all__ = [
+    "LAUNCHER_PID", "STOP_SIGNALS", "follow_launcher", "launched_environ", "outlived", "record_stops", "stopped_by",
+    "until_stopped",
+]
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # Ctrl-C, `kill`, a closed terminal or SSH
 
@@ -91,6 +94,22 @@ def outlived(launcher: int | None, grace_s: float = 0.0) -> bool:
             return False
         time.sleep(0.02)
     return True
+
+
+def record_stops() -> list[int]:
+    """From now on SIGINT and SIGTERM only append their number to the returned list (main thread; wait on it with
+    `until_stopped`). Why no Event: an ``Event.set()`` in a handler deadlocks when the signal lands while this
+    same thread holds that Event's lock inside its own ``wait`` — a router once outlived its launcher so."""
+    stops: list[int] = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, _frame: stops.append(signum))
+    return stops
+
+
+def until_stopped(stops: list[int], poll_s: float = 0.2) -> None:
+    """Sleep until `record_stops`' list has a signal."""
+    while not stops:
+        time.sleep(poll_s)
 
 
 @contextlib.contextmanager

@@ -26,7 +26,6 @@ import socket
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -36,7 +35,7 @@ import numpy as np
 
 from gridswarm.config.scenario import LinkRule
 from gridswarm.impair import jitter  # one definition of the jitter distributions for emulated and real links
-from gridswarm.lifeline import follow_launcher, outlived
+from gridswarm.lifeline import follow_launcher, outlived, record_stops, until_stopped
 from gridswarm.runtime.links import LinkStats
 
 CHUNK = 65536
@@ -238,19 +237,11 @@ def main(argv: Sequence[str]) -> None:
     # from there (the relay's own namespace is one of those to delete)
     home = {ns: os.open(f"/proc/{launcher}/ns/{ns}", os.O_RDONLY) for ns in ("mnt", "net")} if launcher else {}
     spec = json.loads(Path(argv[0]).read_text())
-    # the handler only records: an Event.set() there deadlocks when the signal lands while this thread holds that
-    # Event's lock inside its own wait (the router did so once, and outlived its launcher)
-    signals: list[int] = []
-
-    def on_signal(signum: int, _frame: object) -> None:
-        signals.append(signum)
-
-    signal.signal(signal.SIGINT, on_signal)  # the launcher's stop: it takes the network down itself
-    signal.signal(signal.SIGTERM, on_signal)  # the kernel's, as the launcher dies (or anyone's `kill`)
+    # SIGINT is the launcher's stop (it takes the network down itself); SIGTERM the kernel's, as the launcher dies
+    signals = record_stops()
     with Relay([RelayLink.from_dict(d) for d in spec["links"]]) as relay:
         print("ready", *relay.ports, flush=True)
-        while not signals:
-            time.sleep(0.2)
+        until_stopped(signals)
         stats = relay.stats()
     if len(argv) > 1:
         Path(argv[1]).write_text(json.dumps(stats, indent=2))

@@ -266,7 +266,7 @@ class Agent:
     def wait_for_run(self) -> dict[str, Any]:
         if not self._run_event.wait(self.scenario.timing.join_timeout_s) or self._run_info is None:
             raise CoordinatorAborted() if self._aborted else RunAborted("no run announcement from the coordinator")
-        if self.scenario.mode == "realtime":
+        if self.realtime:
             info = self._run_info
             self.clock = RealtimeClock(info["steps"], info["dt"], info["speed"], info["epoch_ns"])
             self.clock.set_refs(refs_at(self.scenario, 0.0))
