@@ -19,16 +19,19 @@ import threading
 from collections.abc import Iterator, Mapping, Sequence
 from typing import Any, Literal
 
+import msgspec
 import numpy as np
 
+from gridswarm import messages
 from gridswarm.config.scenario import Scenario
 from gridswarm.errors import ConfigError, StepTimeoutError
-from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, DropCounter, Rejected
+from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, DropCounter, Rejected, narrowed_decoder
 
 Exchange = Literal["mesh", "board"]
 _WINDOW = 256  # steps of delays kept for the link percentiles (float32, listened columns only: 10 MB at 10 000)
 _STATS_COLUMNS = 1024  # columns whose percentiles are taken at once (each column's alone: the same floats)
 _KEEP = 4  # boards kept: lockstep asks for k−1 right after tick k brought it
+_PENDING = 32  # boards whose link statistics are folded in at once
 
 
 def exchange_of(scenario: Scenario, impaired: bool) -> Exchange:
@@ -70,6 +73,20 @@ def board_entry(seq: np.ndarray, t_pub: np.ndarray, values: Mapping[str, np.ndar
     }
 
 
+class BoardColumns(msgspec.Struct, forbid_unknown_fields=True):
+    """One channel's entry of a tick's board exactly as `board_entry` writes it, decoded by `tick_decoder`."""
+
+    seq: bytes
+    t_pub: bytes
+    values: dict[str, bytes]
+
+
+def tick_decoder() -> msgspec.msgpack.Decoder:
+    """The compiled decoder of the coordinator's tick with its board (every agent's every step): the tick's
+    envelope straight into structs, no Python check per field. What it refuses goes to `gridswarm.wire.decode`."""
+    return narrowed_decoder(messages.TICK.name, {"board": dict[str, BoardColumns]})
+
+
 def _column(raw: Any, dtype: str, n: int, what: str) -> np.ndarray:
     if not isinstance(raw, bytes) or len(raw) != 8 * n:
         raise Rejected(Drop.BODY, f"board {what}: expected {8 * n} bytes")
@@ -77,15 +94,19 @@ def _column(raw: Any, dtype: str, n: int, what: str) -> np.ndarray:
 
 
 def parse_entry(entry: Any, n: int, fields: Sequence[str]) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-    """One channel of a tick's board → (seq, t_pub, field → values), each (n,); raises `Rejected`."""
-    if not isinstance(entry, dict) or not isinstance(entry.get("values"), dict):
+    """One channel of a tick's board (a map, or `BoardColumns`) → (seq, t_pub, field → values), each (n,); raises
+    `Rejected`."""
+    if isinstance(entry, BoardColumns):
+        raw_seq, raw_t_pub, raw_values = entry.seq, entry.t_pub, entry.values
+    elif isinstance(entry, dict) and isinstance(entry.get("values"), dict):
+        raw_seq, raw_t_pub, raw_values = entry.get("seq"), entry.get("t_pub"), entry["values"]
+    else:
         raise Rejected(Drop.BODY, "board entry must be a map with values")
-    seq = _column(entry.get("seq"), "<i8", n, "seq")
-    t_pub = _column(entry.get("t_pub"), "<i8", n, "t_pub")
-    values = {f: _column(entry["values"].get(f), "<f8", n, f) for f in fields}
-    if not all(np.isfinite(v).all() for v in values.values()):
-        raise Rejected(Drop.NON_FINITE, "board values")
-    return seq, t_pub, values
+    values = {f: _column(raw_values.get(f), "<f8", n, f) for f in fields}
+    for v in values.values():
+        if not np.isfinite(v).all():
+            raise Rejected(Drop.NON_FINITE, "board values")
+    return _column(raw_seq, "<i8", n, "seq"), _column(raw_t_pub, "<i8", n, "t_pub"), values
 
 
 class BoardInbox:
@@ -102,24 +123,36 @@ class BoardInbox:
         self.channel = channel
         self.drops = drops
         self.source = source
-        self.received = 0
         n_all = self.listens.shape[1]
         self._columns = self.listens.any(axis=0)
         self._heard = np.flatnonzero(self._columns)  # columns with link statistics
         self._live = np.ones(n_all, dtype=bool)
-        self._boards: dict[int, tuple[dict[str, np.ndarray], np.ndarray]] = {}
+        self._all_live = True
+        self._boards: dict[int, tuple[dict[str, np.ndarray], np.ndarray]] = {}  # step → (values, seq)
         self._cond = threading.Condition()
+        self._newest = -1  # the newest board's step
+        # a board's link statistics are only written down as it comes: folded into the columns' counts `_PENDING`
+        # boards at a time, or when a report asks (every agent pays a board's bookkeeping on every step; the
+        # reports come every few seconds)
+        self._pending: list[tuple[int, np.ndarray, np.ndarray, int]] = []  # (step, seq, t_pub, recv_ns) per board
         # link statistics, vectorized over columns: a board brings every neighbour's value at once
+        self._received_total = 0
         self._received = np.zeros(n_all, dtype=np.int64)
         self._first = np.full(n_all, -1, dtype=np.int64)  # the step of each column's first fresh value, and last
         self._last = np.full(n_all, -1, dtype=np.int64)
         self._unseen: np.ndarray | None = self._columns.copy()  # listened columns with no fresh value yet, if any
-        self._newest = -1  # the newest board's step
         self._delays_ms = np.zeros((_WINDOW, self._heard.size), dtype=np.float32)
         self._delay_rows = 0
         self._names = np.array(self.ids, dtype=object)
         self._by_name = np.argsort(self._names)  # link reports list sources in order of agent id, as the mesh does
         self._stats: tuple[int, dict[str, np.ndarray]] | None = None
+
+    @property
+    def received(self) -> int:
+        """Fresh values taken from the boards, over every listened column."""
+        with self._cond:
+            self._fold()
+            return self._received_total
 
     def on_board(self, k: int, entry: Any, recv_ns: int) -> None:
         """Tick ``k``'s entry for this channel (values of step k−1). A malformed one is counted, not stored: the
@@ -130,32 +163,41 @@ class BoardInbox:
             with self._cond:
                 self.drops.count(self.source, exc.reason, exc.detail)
             return
-        fresh = (seq == k - 1) & self._columns
         with self._cond:
             if k - 1 <= self._newest:
                 return  # a repeated tick (the coordinator re-sends one when an agent is lost or back), or older
             self._newest = k - 1
-            self._boards[k - 1] = ({f: v[None, :].copy() for f, v in values.items()}, fresh)
-            for old in [s for s in self._boards if s < k - _KEEP]:
-                del self._boards[old]
-            # boards come in step order, so a column's fresh values are steps first…last, and what it lost is
-            # the rest of that range (`_lost`), with nothing to count per board
-            got = int(fresh.sum())
-            self.received += got
-            self._received += fresh
-            self._last[fresh] = k - 1
-            if self._unseen is not None:
-                first = fresh & self._unseen
-                self._first[first] = k - 1
-                self._unseen &= ~first
-                self._unseen = self._unseen if self._unseen.any() else None
-            h = self._heard
-            row = self._delays_ms[self._delay_rows % _WINDOW]
-            row[:] = (recv_ns - t_pub[h]) / 1e6
-            if got < h.size:
-                row[~fresh[h]] = np.nan
-            self._delay_rows += 1
+            self._boards[k - 1] = ({f: v[None, :] for f, v in values.items()}, seq)
+            if len(self._boards) > _KEEP:
+                del self._boards[min(self._boards)]
+            self._pending.append((k - 1, seq, t_pub, recv_ns))  # views of the tick's bytes: nothing copied
+            if len(self._pending) == _PENDING:
+                self._fold()
             self._cond.notify_all()
+
+    def _fold(self) -> None:
+        """The pending boards into the columns' counts and the delay window, all at once (caller holds the lock).
+        Boards come in step order, so a column's fresh values are steps first…last, and what it lost is the rest
+        of that range (`_lost`)."""
+        pending, self._pending = self._pending, []
+        if not pending:
+            return
+        step, seq, t_pub, recv_ns = zip(*pending, strict=True)
+        m, steps = len(pending), np.array(step)[:, None]
+        fresh = (np.stack(seq) == steps) & self._columns  # (m, N)
+        self._received_total += int(fresh.sum())
+        self._received += fresh.sum(axis=0)
+        self._last = np.maximum(self._last, np.where(fresh, steps, -1).max(axis=0))
+        if self._unseen is not None:
+            first = self._unseen & fresh.any(axis=0)
+            self._first[first] = np.where(fresh[:, first], steps, np.iinfo(np.int64).max).min(axis=0)
+            self._unseen &= ~first
+            self._unseen = self._unseen if self._unseen.any() else None
+        h = self._heard
+        delays = (np.array(recv_ns)[:, None] - np.stack(t_pub)[:, h]) / 1e6
+        delays[~fresh[:, h]] = np.nan
+        self._delays_ms[(self._delay_rows + np.arange(m)) % _WINDOW] = delays
+        self._delay_rows += m
 
     def _lost(self) -> np.ndarray:
         """Per column: steps between its first and last fresh value that brought none."""
@@ -168,17 +210,21 @@ class BoardInbox:
             for a in agents:
                 if a in column:
                     self._live[column[a]] = False
+                    self._all_live = False
 
     def inputs_at(self, seq: int, timeout_s: float) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """Every in-neighbour's value of step ``seq``, as tick ``seq + 1`` brought them."""
         with self._cond:
-            if not self._cond.wait_for(lambda: seq in self._boards, timeout_s):
+            if seq not in self._boards and not self._cond.wait_for(lambda: seq in self._boards, timeout_s):
                 raise StepTimeoutError(seq, [f"{self.source} (board)"], timeout_s)
-            values, fresh = self._boards[seq]
-            usable = fresh & self._live
-            if usable[self._heard].all():  # every listened column fresh: the mask is the graph, no (n, N) copy
-                return {f: v.copy() for f, v in values.items()}, self.listens
-            return {f: v.copy() for f, v in values.items()}, self.listens & usable[None, :]
+            # the values are read-only views of the tick's bytes, as the listens are: no model may write its inputs
+            values, seqs = self._boards[seq]
+            if self._all_live and (seqs == seq).all():  # every column fresh: the mask is the graph, no (n, N) copy
+                return dict(values), self.listens
+            usable = (seqs == seq) & self._live
+            if usable[self._heard].all():
+                return dict(values), self.listens
+            return dict(values), self.listens & usable[None, :]
 
     def latest(self, stale_after_s: float | None = None) -> tuple[dict[str, np.ndarray], np.ndarray]:
         raise RuntimeError("the board exists only in lockstep")  # exchange_of never picks it in real time
@@ -193,6 +239,7 @@ class BoardInbox:
         every row of a process hears a column alike, so the percentiles are taken once per report for all columns
         (a shard host of 2 500 rows at N = 10 000 would otherwise take 25 M of them)."""
         with self._cond:
+            self._fold()
             stats = self._column_stats()
             cols = self._by_name[self.listens[row][self._by_name]]  # listened columns, in order of agent id
             return {

@@ -311,12 +311,16 @@ def _envelope_struct(name: str) -> type[msgspec.Struct]:
     spec = _TYPES[name]
     body = msgspec.defstruct(f"{spec.name}/body", [(n, _field_type(f)) for n, f in spec.fields.items()],
                              forbid_unknown_fields=True)
+    return _envelope_of(name, body)
+
+
+def _envelope_of(name: str, body: type[msgspec.Struct]) -> type[msgspec.Struct]:
     return msgspec.defstruct(
-        f"{spec.name}/envelope",
+        f"{name}/envelope",
         [("v", Literal[SCHEMA_VERSION]), ("src", str), ("seq", _integer(0, None)),
          ("t_sim", Annotated[float, msgspec.Meta(ge=-_FLOAT_MAX, le=_FLOAT_MAX)]),
          ("t_pub", _integer(0, _T_PUB_MAX)), ("body", body)],
-        tag_field="type", tag=spec.name, forbid_unknown_fields=True)
+        tag_field="type", tag=name, forbid_unknown_fields=True)
 
 
 @functools.cache
@@ -340,6 +344,22 @@ def typed_decoder(type_name: str) -> msgspec.msgpack.Decoder | None:
     if spec is None or not _compilable(spec):
         return None
     return msgspec.msgpack.Decoder(_envelope_struct(type_name))
+
+
+def narrowed_decoder(type_name: str, narrowed: Mapping[str, Any]) -> msgspec.msgpack.Decoder:
+    """`typed_decoder` for a type with optional fields or fields of kind ``any``, each ``any`` narrowed to the
+    msgspec type in ``narrowed`` — what its genuine sender writes there (the tick's state board:
+    `gridswarm.state_board.tick_decoder`). An optional field that did not come is ``msgspec.UNSET``. It accepts a
+    subset of what `decode` accepts, with the same values, and raises ``msgspec.DecodeError`` /
+    ``ValidationError`` on the rest (then `decode` decides)."""
+    spec = _TYPES[type_name]
+    untyped = sorted(n for n, f in spec.fields.items() if f.kind == "any" and n not in narrowed)
+    if untyped or set(narrowed) - set(spec.fields):
+        raise ValueError(f"{type_name}: narrow exactly its fields of kind any ({untyped or sorted(narrowed)})")
+    fields = [(n, narrowed.get(n) or _field_type(f)) if f.required else
+              (n, narrowed.get(n) or _field_type(f), msgspec.UNSET) for n, f in spec.fields.items()]
+    body = msgspec.defstruct(f"{spec.name}/narrowed body", fields, forbid_unknown_fields=True, kw_only=True)
+    return msgspec.msgpack.Decoder(_envelope_of(spec.name, body))
 
 
 REFUSED = (msgspec.DecodeError, msgspec.ValidationError)  # what a compiled decoder raises where it refuses

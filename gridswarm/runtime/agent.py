@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 import zenoh
+from msgspec import UNSET
 
 from gridswarm import messages, sched
 from gridswarm.batch import batch_body, batch_type
@@ -45,9 +46,9 @@ from gridswarm.runtime.neighbours import NeighbourTable
 from gridswarm.runtime.resume import Inputs, Resume, parse_resume
 from gridswarm.runtime.tickstep import TickStepper
 from gridswarm.security.auth import authentic, credentials_of, mac_of, transport_login
-from gridswarm.state_board import BoardInbox, exchange_of, tick_max_bytes
+from gridswarm.state_board import BoardInbox, exchange_of, tick_decoder, tick_max_bytes
 from gridswarm.timeline import refs_at
-from gridswarm.wire import MAX_PAYLOAD_BYTES, Drop, DropCounter, Rejected, encode
+from gridswarm.wire import MAX_PAYLOAD_BYTES, REFUSED, Drop, DropCounter, Rejected, encode
 
 LINKS_EVERY = 200  # steps between link reports (and one at the end), each process at its own phase of them
 
@@ -81,6 +82,7 @@ class Agent:
         self.exchange = exchange_of(scenario, impair is not None and impair.active)
         self._tick_max_bytes = tick_max_bytes(self.pop.n, self.family.coupled) if self.exchange == "board" else \
             MAX_PAYLOAD_BYTES
+        self._tick_decoder = tick_decoder() if self.credentials is None else None  # a signed tick: MAC first
         listens = {ch: self.pop.listens[ch].rows(np.asarray(self.rows)) for ch in self.family.coupled}
         self.tables: dict[str, NeighbourTable | BoardInbox] = {
             ch: BoardInbox(self.pop.ids, listens[ch], fields, ch, self.drops, COORDINATOR)
@@ -175,22 +177,38 @@ class Agent:
 
     def _on_tick(self, sample: zenoh.Sample) -> None:
         recv_ns = time.time_ns()
+        tick = self._tick_of(sample)
+        if tick is None or not isinstance(self.clock, LockstepClock):
+            return
+        k, refs, board, lost = tick
+        for ch, table in self.tables.items():
+            if isinstance(table, BoardInbox) and k > 0:
+                table.on_board(k, board.get(ch) if isinstance(board, dict) else None, recv_ns)
+            elif board and k > 0:  # the mesh: a repeated tick brings what a lost sender never sent
+                table.fill_from_board(k, board.get(ch) if isinstance(board, dict) else None, self.scenario.run.dt)
+        if lost:
+            for table in self.tables.values():
+                table.forget(lost)
+        step = Tick(k, refs)
+        if self.stepper is None or not self.stepper.offer(step):
+            self.clock.push(step)
+
+    def _tick_of(self, sample: zenoh.Sample) -> tuple[int, dict[str, float], Any, tuple[str, ...]] | None:
+        """(k, refs, board, lost) of a tick, None if refused (counted). An unsigned run's genuine tick takes the
+        compiled decoder; a signed one, or whatever that refuses, takes `_coord`, which names the reason."""
+        if self._tick_decoder is not None:
+            payload = sample.payload.to_bytes()
+            try:
+                env = self._tick_decoder.decode(payload) if len(payload) <= self._tick_max_bytes else None
+            except REFUSED:
+                env = None
+            if env is not None and env.src == COORDINATOR:
+                b = env.body
+                return b.k, b.refs, {} if b.board is UNSET else b.board, () if b.lost is UNSET else tuple(b.lost)
         body = self._coord(sample, messages.TICK.name, self._tick_max_bytes)
-        if body is not None and isinstance(self.clock, LockstepClock):
-            board = body.get("board", {})
-            for ch, table in self.tables.items():
-                if isinstance(table, BoardInbox) and body["k"] > 0:
-                    table.on_board(body["k"], board.get(ch) if isinstance(board, dict) else None, recv_ns)
-                elif board and body["k"] > 0:  # the mesh: a repeated tick brings what a lost sender never sent
-                    table.fill_from_board(body["k"], board.get(ch) if isinstance(board, dict) else None,
-                                          self.scenario.run.dt)
-            lost = tuple(body.get("lost", ()))
-            if lost:
-                for table in self.tables.values():
-                    table.forget(lost)
-            tick = Tick(body["k"], body["refs"])
-            if self.stepper is None or not self.stepper.offer(tick):
-                self.clock.push(tick)
+        if body is None:
+            return None
+        return body["k"], body["refs"], body.get("board", {}), tuple(body.get("lost", ()))
 
     def _on_run(self, sample: zenoh.Sample) -> None:
         body = self._coord(sample, messages.RUN.name)
@@ -325,7 +343,7 @@ class Agent:
         if k > 0:
             u, mask = self._inputs(k, wait_s)
             self.x = self.family.step(self.x, u, mask, tick.refs, self.p, self.pop.settings, (k - 1) * dt, dt)
-            if not np.all(np.isfinite(self.x)):
+            if not np.isfinite(self.x).all():
                 raise GridswarmError(f"{', '.join(self.ids)}: state became non-finite at step {k}")
         if self.restartable and k % self.scenario.faults.checkpoint_every == 0:  # before the states of step k
             self._put(self.ids[0], "checkpoint", messages.CHECKPOINT.name, k, k * dt,

@@ -116,3 +116,39 @@ def test_a_link_report_over_thousands_of_columns_has_numpys_percentiles_per_colu
     for name, q in (("delay_p50_ms", 50), ("delay_p99_ms", 99)):
         assert np.array_equal(report[name], np.nanpercentile(delays, q, axis=0))
     assert np.array_equal(report["delay_max_ms"], np.nanmax(delays, axis=0))
+
+
+def test_statistics_folded_in_bulk_equal_the_per_board_count_across_fold_and_window_edges() -> None:
+    """A board's bookkeeping waits to be folded in with others (every step of every agent pays it; the reports come
+    seldom): whenever a report asks — mid-batch, at a batch's edge, after the delay window wrapped — it must give
+    what counting each board as it came gives."""
+    n, steps = 7, 300  # > the delay window (256) and many fold batches
+    rng = np.random.default_rng(11)
+    listens = np.ones((1, n), dtype=bool)
+    listens[0, 2] = False  # not listened: no statistics for that column
+    inbox = BoardInbox([f"a/{i}" for i in range(n)], listens, ["x"], "state", DropCounter(), "coord/0")
+    received, first, last, delays = np.zeros(n, int), np.full(n, -1), np.full(n, -1), []
+    ask_at = {1, 31, 32, 33, 64, 100, 257, 299, 300}
+    for k in range(1, steps + 1):
+        fresh = rng.random(n) >= 0.25
+        fresh[4] = k > 40  # a column silent at first: its first fresh step comes late
+        seq, t_pub = np.where(fresh, k - 1, k - 3), rng.integers(0, 9_000_000, n)
+        inbox.on_board(k, board_entry(seq, t_pub, {"x": np.zeros(n)}), recv_ns=10_000_000 * k)
+        if rng.random() < 0.1:  # a repeated tick changes nothing
+            inbox.on_board(k, board_entry(seq, t_pub, {"x": np.zeros(n)}), recv_ns=10_000_000 * k + 5)
+        fresh &= listens[0]
+        received += fresh
+        last[fresh] = k - 1
+        first[fresh & (first < 0)] = k - 1
+        delays.append(np.where(fresh, ((10_000_000 * k - t_pub) / 1e6).astype(np.float32), np.nan))
+        if k in ask_at:
+            report, cols = inbox.link_report(0), [0, 1, 3, 4, 5, 6]
+            window = np.array(delays[-256:])[:, cols].astype(float)  # float32 delays, percentiles in float64
+            lost = np.where(received > 0, last - first + 1 - received, 0)
+            assert report["received"] == received[cols].tolist() and report["lost"] == lost[cols].tolist()
+            assert inbox.received == received.sum()
+            seen = np.isfinite(window).any(axis=0)
+            p50 = np.where(seen, np.nanpercentile(np.where(seen, window, 0), 50, axis=0), 0.0)
+            assert np.array_equal(report["delay_p50_ms"], p50)
+            assert np.array_equal(report["delay_max_ms"], np.where(seen, np.nanmax(np.where(seen, window, 0),
+                                                                                     axis=0), 0.0))

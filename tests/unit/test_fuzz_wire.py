@@ -1,4 +1,4 @@
-"""The wire decoder fuzzed (11 500 generated cases in all): random bytes, truncated and mutated msgpack, deep
+"""The wire decoder fuzzed (12 500 generated cases in all): random bytes, truncated and mutated msgpack, deep
 nesting, huge arrays, wrong types, NaN/inf, extreme values. Whatever arrives, `decode` returns an `Envelope` or
 raises `Rejected` — nothing else; and what its compiled decoders accept (all types at once, or the one a neighbour
 table expects), the plain-Python reference accepts with the very same values."""
@@ -182,3 +182,49 @@ def _compiled_now() -> object:
     from gridswarm import wire
 
     return wire._compiled()[0]  # noqa: SLF001 (the cache is what is under test)
+
+
+GOOD_TICK = {"k": 3, "refs": {"K": 1.5}, "lost": ["kuramoto/2"],
+             "board": {"state": {"seq": b"\0" * 16, "t_pub": b"\1" * 16, "values": {"phase": b"\2" * 16}}}}
+entries = st.fixed_dictionaries({}, optional={"seq": values, "t_pub": values, "values": values, "extra": values})
+
+
+@cases(1000)
+@given(st.dictionaries(st.sampled_from(["v", "src", "seq", "t_sim", "t_pub", "extra"]), values, max_size=2),
+       st.dictionaries(st.sampled_from(["k", "refs", "lost", "board", "extra"]), values, max_size=2),
+       st.dictionaries(st.sampled_from(["state", "other"]), entries | values, max_size=2),
+       st.sets(st.sampled_from(["lost", "board"])))
+def test_the_agents_tick_decoder_accepts_only_what_the_reference_does(envelope: dict, body: dict, board: dict,
+                                                                    absent: set[str]) -> None:
+    """The tick with its board, every agent's every step, decoded straight into structs: what that accepts, the
+    reference accepts with the same values — optional fields absent included."""
+    from gridswarm.state_board import tick_decoder
+
+    tick = {**GOOD_TICK, "board": {**GOOD_TICK["board"], **board}, **body}
+    msg = {**GOOD, "type": "coord.tick", "src": "coordinator",
+           "body": {f: v for f, v in tick.items() if f not in absent}, **envelope}
+    try:
+        payload = msgpack.packb(msg, use_bin_type=True)
+    except (OverflowError, ValueError, TypeError):
+        return
+    try:
+        fast = tick_decoder().decode(payload)
+    except REFUSED:
+        return  # the reference alone decides
+    reference = checked_decode(payload)  # raises if the compiled decoder let through what the reference refuses
+    got = {f: v for f, v in msgspec.structs.asdict(fast.body).items() if v is not msgspec.UNSET}
+    got["board"] = {ch: msgspec.structs.asdict(e) for ch, e in got.get("board", {}).items()} if "board" in got \
+        else None
+    if got["board"] is None:
+        del got["board"]
+    assert (fast.src, fast.seq, fast.t_sim, fast.t_pub, got) == reference[1:]
+    assert [type(v) for v in got.values()] == [type(v) for v in reference.body.values()]
+
+
+def test_a_genuine_tick_takes_the_agents_compiled_path() -> None:
+    from gridswarm.state_board import BoardColumns, tick_decoder
+
+    env = tick_decoder().decode(encode("coord.tick", "coordinator", 3, 0.03, GOOD_TICK))
+    assert env.body.lost == ["kuramoto/2"] and isinstance(env.body.board["state"], BoardColumns)
+    bare = tick_decoder().decode(encode("coord.tick", "coordinator", 0, 0.0, {"k": 0, "refs": {}}))
+    assert bare.body.board is msgspec.UNSET and bare.body.lost is msgspec.UNSET
