@@ -41,7 +41,7 @@ from gridswarm.names import split_key
 from gridswarm.security.auth import authentic
 from gridswarm.security.seqwindow import NOTHING, Seq, judge
 from gridswarm.state_board import board_entry
-from gridswarm.wire import Drop, DropCounter, Envelope, MessageType, Rejected
+from gridswarm.wire import MAX_PAYLOAD_BYTES, REFUSED, Drop, DropCounter, Envelope, MessageType, Rejected, typed_decoder
 
 if TYPE_CHECKING:
     from gridswarm.security.auth import Credentials
@@ -65,6 +65,10 @@ class Intake:
         self._channel_of_type |= {batch_type(mt).name: ch for ch, mt in channels.items()}
         self._batches = {a: tuple(ids) for a, ids in batches.items()}
         self._credentials = credentials
+        # unsigned, a genuine state is decoded straight into its type's struct: no envelope or body dict built;
+        # whatever that refuses (and a shard's batch) takes `decoded`, which names the reason
+        self._typed = {} if credentials is not None else {
+            ch: decoder for ch, mt in channels.items() if (decoder := typed_decoder(mt.name)) is not None}
         self._on_complete = on_complete
         self._lock = threading.Lock()
         self._values: Latest = {ch: {f: np.zeros(n) for f in fields} for ch, fields in self._fields.items()}
@@ -74,6 +78,8 @@ class Intake:
         self._t_pub = {ch: np.zeros(n, dtype=np.int64) for ch in channels}
         self._drops = DropCounter()
         self._excused = np.zeros(n, dtype=bool)
+        self._excused_columns: set[int] = set()
+        self._any_excused = False
         self._k = -1  # the step the barrier waits for
         self._pending = 0  # its (channel, agent) states still to come
         self._queue: list[tuple[str, bytes, bytes | None]] = []  # samples not yet taken in (key, payload, MAC)
@@ -152,6 +158,9 @@ class Intake:
         burst: Burst = {ch: [] for ch in self._fields}
         rejected: list[tuple[str, Rejected]] = []
         for key, payload, mac in queue:
+            if self._typed and (row := self._typed_row(key, payload)) is not None:
+                burst[row[0]].append(row[1])
+                continue
             got = self.decoded(key, payload, mac, counted=rejected)
             if got is None:
                 continue
@@ -165,6 +174,22 @@ class Intake:
             except Rejected as exc:
                 rejected.append((source, exc))
         return burst, rejected
+
+    def _typed_row(self, key: str, payload: bytes) -> tuple[str, tuple[int, int, int, tuple]] | None:
+        """(channel, burst row) of a genuine state on its own agent's key; None: `decoded` decides."""
+        parts = split_key(key)
+        decoder = self._typed.get(parts[2]) if parts is not None else None
+        if decoder is None or len(payload) > MAX_PAYLOAD_BYTES:
+            return None
+        try:
+            env = decoder.decode(payload)
+        except REFUSED:
+            return None
+        column = self.columns.get(env.src)
+        if column is None or env.src != parts[1]:
+            return None
+        body = env.body
+        return parts[2], (column, env.seq, env.t_pub, tuple(getattr(body, f) for f in self._fields[parts[2]]))
 
     def _entries(self, source: str, env: Envelope, fields: Sequence[str]) -> list[tuple[str, tuple]]:
         if not env.type.endswith(BATCH_SUFFIX):
@@ -203,27 +228,40 @@ class Intake:
         signed = self._credentials is not None
         j = np.fromiter(cols, dtype=np.intp, count=len(cols))
         newest = seq[j].tolist()
-        verdicts = [judge(s, n, h, signed, horizon) for s, n, h in zip(seqs, newest, held[j].tolist(), strict=True)]
-        held[j] = [h for _, _, h in verdicts]
-        keep = np.zeros(len(cols), dtype=bool)
-        restarted = False
-        for i, ((verdict, _, _), s, n) in enumerate(zip(verdicts, seqs, newest, strict=True)):
-            if isinstance(verdict, Drop):
-                self._drops.count(self.ids[cols[i]], verdict, f"seq {s} after {n}")
-            elif verdict is Seq.TAKE and s <= n:
-                reason = Drop.DUPLICATE if s == n else Drop.REPLAY
-                self._drops.count(self.ids[cols[i]], reason, f"seq {s} after {n}")
-            else:
-                keep[i] = True
-                restarted |= verdict is Seq.RESTART
-        if not keep.any():
-            return restarted
-        j, new = j[keep], np.fromiter(seqs, dtype=np.int64, count=len(cols))[keep]
-        self._pending -= int(((seq[j] < self._k) & (self._k <= new) & ~self._excused[j]).sum())
+        restarted, kept = False, None
+        # nearly every state is its sender's next step: `judge` takes each such one, its window held as it was,
+        # so none is judged alone (this is the barrier's critical path, paid every step)
+        if not all(s == n + 1 for s, n in zip(seqs, newest, strict=True)) or (horizon is not None and
+                                                                             max(seqs) > horizon):
+            verdicts = [judge(s, n, h, signed, horizon)
+                        for s, n, h in zip(seqs, newest, held[j].tolist(), strict=True)]
+            held[j] = [h for _, _, h in verdicts]
+            keep = [True] * len(cols)
+            for i, ((verdict, _, _), s, n) in enumerate(zip(verdicts, seqs, newest, strict=True)):
+                if isinstance(verdict, Drop):
+                    self._drops.count(self.ids[cols[i]], verdict, f"seq {s} after {n}")
+                    keep[i] = False
+                elif verdict is Seq.TAKE and s <= n:
+                    reason = Drop.DUPLICATE if s == n else Drop.REPLAY
+                    self._drops.count(self.ids[cols[i]], reason, f"seq {s} after {n}")
+                    keep[i] = False
+                else:
+                    restarted |= verdict is Seq.RESTART
+            if not any(keep):
+                return restarted
+            kept = None if all(keep) else np.array(keep)
+        new = np.fromiter(seqs, dtype=np.int64, count=len(cols))
+        t_pub = np.fromiter(t_pubs, dtype=np.int64, count=len(cols))
+        values = np.array(bodies, dtype=float).reshape(len(cols), len(self._values[ch]))  # validated floats
+        if kept is not None:
+            j, new, t_pub, values = j[kept], new[kept], t_pub[kept], values[kept]
+        if self._any_excused:
+            self._pending -= int(((seq[j] < self._k) & (self._k <= new) & ~self._excused[j]).sum())
+        else:
+            self._pending -= int(((seq[j] < self._k) & (self._k <= new)).sum())
         seq[j] = new
-        self._t_pub[ch][j] = np.fromiter(t_pubs, dtype=np.int64, count=len(cols))[keep]
+        self._t_pub[ch][j] = t_pub
         self._taken[j] += 1
-        values = np.array(bodies, dtype=float).reshape(len(cols), len(self._values[ch]))[keep]  # validated floats
         for f, column in zip(self._values[ch], values.T, strict=True):
             self._values[ch][f][j] = column
         return restarted
@@ -239,12 +277,14 @@ class Intake:
     def excuse(self, agents: Iterable[str]) -> None:
         """The agents the barrier no longer waits for (the lost: all of them, each time); others are ignored."""
         self._flush()
+        columns = {self.columns[a] for a in agents if a in self.columns}
+        if columns == self._excused_columns:  # the barrier asks on each of its looks; the lost seldom change
+            return
         excused = np.zeros(len(self.ids), dtype=bool)
-        excused[[self.columns[a] for a in agents if a in self.columns]] = True
+        excused[list(columns)] = True
         with self._lock:
-            if not np.array_equal(excused, self._excused):
-                self._excused = excused
-                self._recount()
+            self._excused, self._excused_columns, self._any_excused = excused, columns, bool(columns)
+            self._recount()
 
     def _recount(self) -> None:
         self._pending = sum(int(((s < self._k) & ~self._excused).sum()) for s in self._seq.values())

@@ -188,3 +188,16 @@ def test_a_queue_nobody_reads_is_taken_in_where_it_fills() -> None:
     got.expect(2)
     got.on_state(*state("kuramoto/1", 2))
     assert woken.count == 2 and got.dropped() == {"duplicate": 4 * len(IDS) + 255}
+
+
+def test_genuine_unsigned_states_skip_the_envelope_and_the_rest_still_takes_it(monkeypatch) -> None:
+    """The compiled struct path is what every unsigned state takes (else it would be dead code); a state it
+    refuses — another agent's src on this key — still reaches the full path, which counts it."""
+    got, _ = intake()
+    full: list[str] = []
+    decoded = Intake.decoded
+    monkeypatch.setattr(Intake, "decoded", lambda self, k, *a, **kw: full.append(k) or decoded(self, k, *a, **kw))
+    got.on_state(*state("kuramoto/1", 2, phase=0.7))
+    got.on_state(*state("kuramoto/3", 2, src="kuramoto/4"))
+    assert got.latest()["state"]["phase"][0] == 0.7 and full == [key(RUN, "kuramoto/3", "state")]
+    assert got.dropped() == {"src_mismatch": 1}
