@@ -78,8 +78,7 @@ class Intake:
         self._t_pub = {ch: np.zeros(n, dtype=np.int64) for ch in channels}
         self._drops = DropCounter()
         self._excused = np.zeros(n, dtype=bool)
-        self._excused_columns: set[int] = set()
-        self._any_excused = False
+        self._excused_columns: set[int] = set()  # the same agents, as a set: what `excuse` compares
         self._k = -1  # the step the barrier waits for
         self._pending = 0  # its (channel, agent) states still to come
         self._queue: list[tuple[str, bytes, bytes | None]] = []  # samples not yet taken in (key, payload, MAC)
@@ -255,7 +254,7 @@ class Intake:
         values = np.array(bodies, dtype=float).reshape(len(cols), len(self._values[ch]))  # validated floats
         if kept is not None:
             j, new, t_pub, values = j[kept], new[kept], t_pub[kept], values[kept]
-        if self._any_excused:
+        if self._excused_columns:
             self._pending -= int(((seq[j] < self._k) & (self._k <= new) & ~self._excused[j]).sum())
         else:
             self._pending -= int(((seq[j] < self._k) & (self._k <= new)).sum())
@@ -283,7 +282,7 @@ class Intake:
         excused = np.zeros(len(self.ids), dtype=bool)
         excused[list(columns)] = True
         with self._lock:
-            self._excused, self._excused_columns, self._any_excused = excused, columns, bool(columns)
+            self._excused, self._excused_columns = excused, columns
             self._recount()
 
     def _recount(self) -> None:

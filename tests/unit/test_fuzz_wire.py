@@ -213,10 +213,8 @@ def test_the_agents_tick_decoder_accepts_only_what_the_reference_does(envelope: 
         return  # the reference alone decides
     reference = checked_decode(payload)  # raises if the compiled decoder let through what the reference refuses
     got = {f: v for f, v in msgspec.structs.asdict(fast.body).items() if v is not msgspec.UNSET}
-    got["board"] = {ch: msgspec.structs.asdict(e) for ch, e in got.get("board", {}).items()} if "board" in got \
-        else None
-    if got["board"] is None:
-        del got["board"]
+    if "board" in got:
+        got["board"] = {ch: msgspec.structs.asdict(e) for ch, e in got["board"].items()}
     assert (fast.src, fast.seq, fast.t_sim, fast.t_pub, got) == reference[1:]
     assert [type(v) for v in got.values()] == [type(v) for v in reference.body.values()]
 
