@@ -26,8 +26,12 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
-import psutil
 import zenoh
+
+try:
+    import psutil
+except ModuleNotFoundError:  # not a dependency of gridswarm itself: the test extra brings it
+    raise SystemExit("the benchmarks need psutil (CPU and memory sampling): pip install -e '.[test]'") from None
 
 HERE = Path(__file__).resolve().parent
 

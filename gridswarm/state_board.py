@@ -131,6 +131,7 @@ class BoardInbox:
         self._boards: dict[int, tuple[dict[str, np.ndarray], np.ndarray]] = {}  # step → (values, seq)
         self._cond = threading.Condition()
         self._newest = -1  # the newest board's step
+        self._waiting = 0  # threads inside inputs_at waiting for a board: only then is a notify worth its cost
         # a board's link statistics are only written down as it comes: folded into the columns' counts `_PENDING`
         # boards at a time, or when a report asks (every agent pays a board's bookkeeping on every step; the
         # reports come every few seconds)
@@ -173,7 +174,8 @@ class BoardInbox:
             self._pending.append((k - 1, seq, t_pub, recv_ns))  # views of the tick's bytes: nothing copied
             if len(self._pending) == _PENDING:
                 self._fold()
-            self._cond.notify_all()
+            if self._waiting:  # on the board the step runs in this very callback: nobody waits, as a rule
+                self._cond.notify_all()
 
     def _fold(self) -> None:
         """The pending boards into the columns' counts and the delay window, all at once (caller holds the lock).
@@ -215,8 +217,13 @@ class BoardInbox:
     def inputs_at(self, seq: int, timeout_s: float) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """Every in-neighbour's value of step ``seq``, as tick ``seq + 1`` brought them."""
         with self._cond:
-            if seq not in self._boards and not self._cond.wait_for(lambda: seq in self._boards, timeout_s):
-                raise StepTimeoutError(seq, [f"{self.source} (board)"], timeout_s)
+            if seq not in self._boards:
+                self._waiting += 1
+                try:
+                    if not self._cond.wait_for(lambda: seq in self._boards, timeout_s):
+                        raise StepTimeoutError(seq, [f"{self.source} (board)"], timeout_s)
+                finally:
+                    self._waiting -= 1
             # the values are read-only views of the tick's bytes, as the listens are: no model may write its inputs
             values, seqs = self._boards[seq]
             if self._all_live and (seqs == seq).all():  # every column fresh: the mask is the graph, no (n, N) copy

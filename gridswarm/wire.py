@@ -198,8 +198,23 @@ class Envelope(NamedTuple):
     body: dict[str, Any]
 
 
+def _builtin_of(obj: Any) -> Any:
+    """A subclass of a builtin scalar (numpy's float64 is one of float) as that builtin, as msgpack packs it;
+    anything else unsupported raises TypeError, as msgpack does."""
+    for kind in (float, int, str, bytes):
+        if isinstance(obj, kind):
+            return kind(obj)
+    raise TypeError(f"can not serialize {type(obj).__name__!r} object")
+
+
+# msgspec's encoder writes the bytes msgpack's ``packb(..., use_bin_type=True)`` writes (floats as float64, ints
+# in their smallest form, keys in insertion order: tests/unit/test_fuzz_wire.py holds it to that), in a third of
+# the time — and every agent encodes its state every step
+_pack = msgspec.msgpack.Encoder(enc_hook=_builtin_of).encode
+
+
 def encode(type_: str, src: str, seq: int, t_sim: float, body: Mapping[str, Any], t_pub: int | None = None) -> bytes:
-    return msgpack.packb(
+    return _pack(
         {
             "v": SCHEMA_VERSION,
             "type": type_,
@@ -208,8 +223,7 @@ def encode(type_: str, src: str, seq: int, t_sim: float, body: Mapping[str, Any]
             "t_sim": t_sim,
             "t_pub": time.time_ns() if t_pub is None else t_pub,
             "body": body,
-        },
-        use_bin_type=True,
+        }
     )
 
 

@@ -271,7 +271,11 @@ class Agent:
 
     def _put_payload(self, agent: str, channel: str, payload: bytes,
                      stamp: zenoh.TimestampInstrumentation | None = None) -> None:
-        self.pubs[(agent, channel)].put(payload, attachment=self._mac(agent, payload), timestamp_instrumentation=stamp)
+        pub = self.pubs[(agent, channel)]
+        if self.credentials is None and stamp is None:  # lockstep unsigned, every state of every step: no keywords
+            pub.put(payload)
+        else:
+            pub.put(payload, attachment=self._mac(agent, payload), timestamp_instrumentation=stamp)
         self.published[self._pub_keys[(agent, channel)]] += 1
         self.carried[agent] += 1
 

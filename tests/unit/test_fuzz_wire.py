@@ -1,7 +1,8 @@
 """The wire decoder fuzzed (12 500 generated cases in all): random bytes, truncated and mutated msgpack, deep
 nesting, huge arrays, wrong types, NaN/inf, extreme values. Whatever arrives, `decode` returns an `Envelope` or
 raises `Rejected` — nothing else; and what its compiled decoders accept (all types at once, or the one a neighbour
-table expects), the plain-Python reference accepts with the very same values."""
+table expects), the plain-Python reference accepts with the very same values. The encoder (500 cases) writes what
+msgpack writes, byte for byte."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import os
 
 import msgpack
 import msgspec
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -226,3 +228,32 @@ def test_a_genuine_tick_takes_the_agents_compiled_path() -> None:
     assert env.body.lost == ["kuramoto/2"] and isinstance(env.body.board["state"], BoardColumns)
     bare = tick_decoder().decode(encode("coord.tick", "coordinator", 0, 0.0, {"k": 0, "refs": {}}))
     assert bare.body.board is msgspec.UNSET and bare.body.lost is msgspec.UNSET
+
+
+def _packed_or_error(pack, obj) -> bytes | type:
+    try:
+        return pack(obj)
+    except (TypeError, OverflowError) as exc:
+        return type(exc)
+
+
+@cases(500)
+@given(st.text(max_size=20), st.text(max_size=20), st.integers(min_value=0, max_value=2**64 - 1),
+       st.floats(allow_nan=True, allow_infinity=True), st.integers(min_value=0, max_value=2**63 - 1),
+       st.dictionaries(st.text(max_size=8), values, max_size=6))
+def test_encode_writes_exactly_what_msgpack_writes(type_: str, src: str, seq: int, t_sim: float, t_pub: int,
+                                                   body: dict) -> None:
+    """`encode` packs with msgspec for speed; its bytes must stay msgpack's, byte for byte — the recorder, the
+    viewers and every other reader take them as msgpack wrote them — and it must fail where msgpack fails."""
+    envelope = {"v": 1, "type": type_, "src": src, "seq": seq, "t_sim": t_sim, "t_pub": t_pub, "body": body}
+    want = _packed_or_error(lambda e: msgpack.packb(e, use_bin_type=True), envelope)
+    assert _packed_or_error(lambda _: encode(type_, src, seq, t_sim, body, t_pub), None) == want
+
+
+def test_encode_packs_numpy_scalars_as_msgpack_does() -> None:
+    """A numpy float64 is a float to msgpack (a subclass); an int64 is not an int, and both refuse it."""
+    body = {"x": np.float64(0.25), "k": 3}
+    assert encode("t", "a", 1, 0.0, body, 7) == msgpack.packb(
+        {"v": 1, "type": "t", "src": "a", "seq": 1, "t_sim": 0.0, "t_pub": 7, "body": body}, use_bin_type=True)
+    with pytest.raises(TypeError):
+        encode("t", "a", 1, 0.0, {"k": np.int64(3)}, 7)
