@@ -96,6 +96,7 @@ class Agent:
         self.carried: Counter[str] = Counter()  # messages carrying each agent's data (batches count for all)
         self.steps_done = 0
         self.links_unsent: Counter[str] = Counter()  # per agent: its link reports too long for the wire
+        self._unfit: dict[str, np.ndarray] = {}  # per channel: the rows whose link report cannot fit (`cannot_fit`)
         self._run_info: dict[str, Any] | None = None
         self._run_event = threading.Event()
         self._run_over = threading.Event()  # the coordinator's end or abort: it holds every report it will get
@@ -325,7 +326,9 @@ class Agent:
         counted in the closing report and said once, not built or sent."""
         unsent: Counter[str] = Counter()
         for ch, table in self.tables.items():
-            too_long = cannot_fit(table.listens, table.ids, MAX_PAYLOAD_BYTES)
+            too_long = self._unfit.get(ch)
+            if too_long is None:  # the listens never change: an O(rows × N) sum, once, not every report
+                too_long = self._unfit[ch] = cannot_fit(table.listens, table.ids, MAX_PAYLOAD_BYTES)
             unsent.update(self.ids[row] for row in np.flatnonzero(too_long))
             rows = np.flatnonzero(~too_long).tolist()
             for row, links in zip(rows, table.link_reports(rows), strict=True):
