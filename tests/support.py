@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import psutil
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -82,3 +83,17 @@ def wait_stepping(out: Path, timeout_s: float = 40) -> None:
             return
         time.sleep(0.1)
     raise AssertionError("the run never started stepping")
+
+
+def assert_recorded_equals_engine(tr: dict[str, Any], engine: Any, killed: str, last_step: int) -> None:
+    """A lockstep run with ``killed`` SIGKILLed and restarted: every recorded state equals the engine's, each
+    step once. Only one state may be absent, the killed process's ``last_step``: a put goes out link by link,
+    and a SIGKILL between its links leaves it with the coordinator (which stepped on with it) and not the
+    recorder — the resume then starts from it, with nothing to publish again."""
+    ids = sorted(tr, key=lambda a: int(a.split("/")[1]))
+    steps = np.arange(engine.shape[0])
+    for col, a in enumerate(ids):
+        seq = tr[a].seq
+        absent = set(steps.tolist()) - set(seq.tolist())
+        assert len(seq) == len(set(seq.tolist())) and absent <= ({last_step} if a == killed else set()), (a, absent)
+        assert np.array_equal(tr[a].value, engine[seq, col]), a

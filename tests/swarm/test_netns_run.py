@@ -132,7 +132,8 @@ def _uplink_ns(out: Path, agent: str) -> str:
 
 def test_ip_loss_becomes_tcp_retransmission_delay_not_message_loss(real_run: Path) -> None:
     """10 % of the packets from kuramoto/2 are dropped as they arrive in the hub. The kernel counts the drops
-    and TCP's retransmissions; no message is lost; the links from kuramoto/2 get a retransmission tail."""
+    and TCP's retransmissions; messages are not lost (but for what congestion sheds); the links from kuramoto/2
+    get a retransmission tail."""
     report = _report(real_run)
     hub, lossy = report["plan"]["hub"], _uplink_ns(real_run, "kuramoto/2")
     hub_if = next(u["hub_if"] for u in report["plan"]["uplinks"] if u["ns"] == lossy)
@@ -146,8 +147,13 @@ def test_ip_loss_becomes_tcp_retransmission_delay_not_message_loss(real_run: Pat
     assert all(n <= 3 for ns, n in retrans.items() if ns != lossy), retrans
 
     links = _links(real_run)
-    # nothing lost at message level (seq gaps); received < 600 only by what was in flight at the end
-    assert all(v["lost"] == 0 and v["duplicated"] == 0 and v["received"] >= 400 for v in links.values()), links
+    # at message level (seq gaps) TCP hides the loss, all but what congestion sheds: real-time states go out with
+    # Zenoh's DROP congestion control, and the burst a retransmission stall releases can find a queue full (one
+    # state of ≈ 500 on one link, in about one run of four on a loaded machine). An order of magnitude under the
+    # packets dropped, or the IP loss has become message loss. Received < 600 only by what was in flight at the end
+    lost = sum(v["lost"] for v in links.values())
+    assert 10 * lost <= dropped and all(v["lost"] <= 0.01 * v["received"] for v in links.values()), links
+    assert all(v["duplicated"] == 0 and v["received"] >= 400 for v in links.values()), links
     print("\nlink delays, ms (p50 / p99):")
     for (src, dst), v in sorted(links.items()):
         print(f"  {src} → {dst}: {v['delay_p50_ms']:.1f} / {v['delay_p99_ms']:.1f}")

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support import processes_mentioning, summary
+from support import assert_recorded_equals_engine, processes_mentioning, summary
 from support import start_run as _start
 from support import wait_for_agents as _wait_for_agents
 from support import wait_stepping as _stepping
@@ -61,11 +61,9 @@ def test_a_lockstep_restart_still_equals_the_engine(tmp_path: Path, kuramoto: Pa
     assert all(a["state"] == "done" and a["steps"] == 800 for a in agents.values())
 
     tr = trajectories(out / "run.mcap", "kuramoto.state", "phase")
-    ids = sorted(tr, key=lambda a: int(a.split("/")[1]))
-    assert all(np.array_equal(tr[a].seq, np.arange(801)) for a in ids)  # no step missing, none twice
-    recorded = np.stack([tr[a].value for a in ids], axis=1)
     _, engine = simulate(resolve(out / "scenario.toml", "engine", []))
-    assert np.array_equal(recorded, engine)  # every step of every agent, the restarted one's too
+    # every step of every agent, the restarted one's too
+    assert_recorded_equals_engine(tr, engine, killed="kuramoto/3", last_step=restart["last_step"])
 
 
 def test_a_realtime_restart_rejoins_at_the_wall_step(tmp_path: Path, kuramoto: Path) -> None:
@@ -85,6 +83,8 @@ def test_a_realtime_restart_rejoins_at_the_wall_step(tmp_path: Path, kuramoto: P
     assert agents["kuramoto/2"]["published"] > 2 * (1000 - first)  # its states and checkpoints since the resume
     seqs = _seqs(out)
     missing = set(range(1001)) - set(seqs["kuramoto/2"].tolist())
-    # exactly the gap is missing (its last state before the kill may have reached the recorder, not the coordinator)
-    assert missing in (set(range(last + 1, first)), set(range(last + 2, first)))
+    # exactly the gap is missing, give or take the state the kill cut off: a put goes out link by link, so the
+    # last state before SIGKILL may have reached the recorder and not the coordinator (last + 1 recorded), or the
+    # coordinator and not the recorder (last missing too)
+    assert missing in (set(range(last + 1, first)), set(range(last + 2, first)), set(range(last, first))), missing
     assert all(np.array_equal(seqs[a], np.arange(1001)) for a in ("kuramoto/1", "kuramoto/3", "kuramoto/4"))

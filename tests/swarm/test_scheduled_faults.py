@@ -9,11 +9,10 @@ import tomllib
 from pathlib import Path
 
 import msgpack
-import numpy as np
 import pytest
 import zenoh
 from mcap.reader import make_reader
-from support import gridswarm, processes_mentioning, start_run, summary, wait_stepping
+from support import assert_recorded_equals_engine, gridswarm, processes_mentioning, start_run, summary, wait_stepping
 
 from gridswarm.config.scenario import load_scenario
 from gridswarm.coordinator.launch.engine import simulate
@@ -70,9 +69,8 @@ def test_a_scheduled_kill_with_restart_completes_exactly(tmp_path: Path, kuramot
     assert restart["id"] == "kuramoto/2" and restart["stale_steps"] == 0
     assert restart["lost_at_step"] >= 200  # not before t = 2 s
     tr = trajectories(out / "run.mcap", "kuramoto.state", "phase")
-    recorded = np.stack([tr[f"kuramoto/{i}"].value for i in range(1, 5)], axis=1)
     _, engine = simulate(resolve(out / "scenario.toml", "engine", []))
-    assert np.array_equal(recorded, engine)
+    assert_recorded_equals_engine(tr, engine, killed="kuramoto/2", last_step=restart["last_step"])
 
 
 def test_a_scheduled_freeze_is_detected_and_its_outage_reported(tmp_path: Path, kuramoto: Path) -> None:
