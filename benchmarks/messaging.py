@@ -14,7 +14,8 @@ best round is reported (the median too), and every round checks that all M arriv
 The publisher's busy fraction (CPU/wall of its sending thread) near 1 means it, not the receiver, set the pace.
 
 For where the time goes, the same envelopes also go through the pieces in this process, without Zenoh:
-``msgpack.unpackb`` alone, `gridswarm.wire.decode` (unpack + validation), and ``NeighbourTable.on_sample``.
+``msgpack.unpackb`` alone, `gridswarm.wire.decode` (unpack + validation), ``NeighbourTable.on_sample``, and
+``NeighbourTable.on_samples`` taking them as a real-time agent's drain does, a step's worth at a time.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from gridswarm.wire import decode, encode
 
 GOAL = 0.60  # gridswarm / bare, at least
 PATHS = ("bare", "gridswarm")
+DRAIN = 31  # samples per `NeighbourTable.on_samples` call in process: one real-time step's at N = 32 all-to-all
 
 
 def one_round(path: str, count: int) -> dict[str, Any]:
@@ -65,8 +67,15 @@ def in_process(count: int = 20_000) -> dict[str, float]:
         for p in payloads:
             table.on_sample(KEY, p)
 
+    drains = [[(KEY, p, None, 0) for p in payloads[i : i + DRAIN]] for i in range(0, count, DRAIN)]
+
+    def drained() -> None:  # as a real-time agent's `Intake.drain` hands them over, a step's at a time
+        table = NeighbourTable(["kuramoto/1", "kuramoto/2"], [0], ("phase",), STATE.name, "state")
+        for batch in drains:
+            table.on_samples(batch)
+
     pieces = {"unpackb": lambda: [msgpack.unpackb(p) for p in payloads],
-              "decode": lambda: [decode(p) for p in payloads], "on_sample": table_path}
+              "decode": lambda: [decode(p) for p in payloads], "on_sample": table_path, "on_samples": drained}
     return {name: round(1e6 * min(timeit.repeat(fn, number=1, repeat=5)) / count, 2) for name, fn in pieces.items()}
 
 
@@ -117,7 +126,8 @@ def print_report(rep: dict[str, Any]) -> None:
           f"the agent path costs {rep['overhead_us_per_msg']:.1f} µs/msg more")
     p = rep["in_process_us_per_msg"]
     print(f"in process, no Zenoh: msgpack.unpackb {p['unpackb']:.2f} µs, wire.decode {p['decode']:.2f} µs, "
-          f"NeighbourTable.on_sample {p['on_sample']:.2f} µs per message")
+          f"NeighbourTable.on_sample {p['on_sample']:.2f} µs per message; drained {DRAIN} at a time "
+          f"(on_samples) {p['on_samples']:.2f} µs, {p['on_sample'] / p['on_samples']:.2f}× faster")
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ from collections.abc import Callable
 
 import zenoh
 
-from gridswarm.runtime.neighbours import NeighbourTable
+from gridswarm.runtime.neighbours import NeighbourTable, Received
 from gridswarm.security.auth import mac_of
 
 ARRIVAL = zenoh.TimestampInstrumentationBuilder().set_receive(True).build()
@@ -58,14 +58,15 @@ class Intake:
         table, take = self.table, self.subscriber.try_recv
         signed = table.credentials is not None
         bound = time.time_ns()  # no arrival is later than now: a forged stamp cannot keep a value fresh
-        n = 0
+        samples: list[Received] = []
         while (sample := take()) is not None:
-            n += 1
             at = arrival_ns(sample)
             if at is None or at > bound:
                 bound = time.time_ns()
                 at = bound if at is None else min(at, bound)
-            table.on_sample(str(sample.key_expr), sample.payload.to_bytes(), mac_of(sample) if signed else None, at)
+            samples.append((str(sample.key_expr), sample.payload.to_bytes(), mac_of(sample) if signed else None, at))
+        table.on_samples(samples)  # validated and stored in one call, in arrival order
+        n = len(samples)
         if n >= self.capacity:
             self.full += 1
             if self.full == 1 and self._log is not None:

@@ -35,11 +35,14 @@ if TYPE_CHECKING:
     import zenoh
 
 Values = tuple[float, ...]
+Received = tuple[str, bytes, bytes | None, int]  # key expression, payload, MAC (signed runs), arrival ns
+Decoded = tuple[str, int, float, int, Values, int]  # a plain state: source, seq, t_sim, t_pub, its fields, arrival ns
 _TAKE = Seq.TAKE
 
 
 class NeighbourTable:
-    """``on_sample`` runs on Zenoh's threads; the agent loop reads under the same lock."""
+    """``on_sample`` runs on Zenoh's threads (``on_samples`` in the agent loop, draining a queue); the agent
+    loop reads under the same lock."""
 
     def __init__(
         self,
@@ -121,7 +124,9 @@ class NeighbourTable:
                        mac_of(sample) if self.credentials is not None else None)
 
     def on_sample(self, key_expr: str, payload: bytes, mac: bytes | None = None, recv_ns: int | None = None) -> None:
-        """One sample of this channel; ``recv_ns``: when it arrived, if not now (a queue read later, `Intake`)."""
+        """One sample of this channel (a callback's); ``recv_ns``: when it arrived, if not now. `on_samples` is
+        this for a whole drain; the two are kept apart because a callback's one sample cannot afford the loop's
+        set-up (+0.4 µs, a fifth of this path), and a test feeds both the same stream."""
         if recv_ns is None:
             recv_ns = time.time_ns()
         source = self._sources.get(key_expr)
@@ -149,6 +154,49 @@ class NeighbourTable:
                         self._cond.notify_all()
                 return
         self._on_sample_checked(source, key_expr, payload, mac, recv_ns)
+
+    def on_samples(self, samples: Iterable[Received]) -> None:
+        """Samples of this channel in arrival order, all a queue held (`Intake.drain`): `on_sample`'s work, with
+        the fast-decoded ones of each run stored under one lock acquisition. What the fast decoder refuses takes
+        the full path in its place in the order, since a seq window judges a sender's seqs in the order they
+        came."""
+        typed, sources, column, get, one = self._typed, self._sources, self.column, self._get, self._field
+        max_bytes = self.max_bytes
+        decoded: list[Decoded] = []
+        for key_expr, payload, mac, recv_ns in samples:
+            source = sources.get(key_expr)
+            if source is None:
+                source = self._source_of(key_expr)
+            try:
+                env = typed.decode(payload) if typed is not None and len(payload) <= max_bytes else None
+            except REFUSED:
+                env = None
+            if env is None or env.src != source or source not in column:
+                self._take(decoded)
+                decoded = []
+                self._on_sample_checked(source, key_expr, payload, mac, recv_ns)
+                continue
+            body = env.body
+            values = (float(get(body)),) if one else tuple(map(float, get(body)))
+            decoded.append((source, env.seq, env.t_sim, env.t_pub, values, recv_ns))
+        self._take(decoded)
+
+    def _take(self, decoded: Sequence[Decoded]) -> None:
+        """Fast-decoded states into the table, under one lock: the next seq of a listened-to sender is stored
+        as it is; an agent heard but not listened to, or a seq the window must judge (replay, jump, restart),
+        goes through `_admit`."""
+        if not decoded:
+            return
+        neighbour, take_next, store = self._neighbour_column.get, self.window.take_next, self._store
+        with self._lock:
+            for source, seq, t_sim, t_pub, values, recv_ns in decoded:
+                j = neighbour(source)
+                if j is None or not take_next(source, seq):
+                    self._admit(source, seq, t_sim, t_pub, ((source, values),), recv_ns)
+                    continue
+                store(j, seq, t_sim, t_pub, values, recv_ns)
+            if self._waiting:
+                self._cond.notify_all()
 
     def _on_sample_checked(self, source: str, key_expr: str, payload: bytes, mac: bytes | None, recv_ns: int) -> None:
         # decoding is pure: done outside the lock, so the agent loop is never held up by it

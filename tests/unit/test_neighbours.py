@@ -152,6 +152,33 @@ def test_the_fast_path_leaves_the_table_as_the_full_checks_do() -> None:
     assert 0 < checked.call_count < len(_stream()) - 10
 
 
+def _same_table(a: NeighbourTable, b: NeighbourTable) -> None:
+    assert a.received == b.received and a.drops.by_reason() == b.drops.by_reason()
+    counts = ("src", "received", "lost", "duplicated", "reordered")
+    assert [a.link_report()[c] for c in counts] == [b.link_report()[c] for c in counts]
+    (ua, ma), (ub, mb) = a.latest(), b.latest()
+    np.testing.assert_array_equal(ua["phase"], ub["phase"])
+    np.testing.assert_array_equal(ma, mb)
+    assert {j: s for j, (s, _) in a.ages_s().items()} == {j: s for j, (s, _) in b.ages_s().items()}
+
+
+@pytest.mark.parametrize("cut", [1, 3, 7, 100])
+def test_a_drain_in_bulk_leaves_the_table_as_one_sample_at_a_time_does(cut: int) -> None:
+    """`Intake.drain` hands a step's samples over at once: stored under one lock, what the fast path refuses
+    judged in its place in the order — the seq window's verdicts (jump, restart, duplicate) depend on it."""
+    three = "kuramoto/3"  # its states so far took the full path; these two the fast one, and only after them
+    tail = [(_key(three), _msg(three, s, 0.5)) for s in (4, 5)]
+    stream = [(key, payload, None, 1_000 + i) for i, (key, payload) in enumerate(_stream() + tail)]
+    single, bulk = _table(), _table()
+    for sample in stream:
+        single.on_sample(*sample)
+    for i in range(0, len(stream), cut):
+        bulk.on_samples(stream[i : i + cut])
+    assert bulk.received == 18 and bulk.drops.total() == 5
+    assert bulk.link_report()["reordered"] == [2, 0]  # kuramoto/2's two late ones; kuramoto/3's came in order
+    _same_table(bulk, single)
+
+
 def test_links_with_as_many_delays_share_one_percentile_call_with_numpys_figures_per_link() -> None:
     from gridswarm.runtime.links import LinkStats, percentiles
 
