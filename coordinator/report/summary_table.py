@@ -24,13 +24,25 @@ def elided(items: list[Any], keep: int) -> tuple[list[Any], int, list[Any]]:
 KEEP_UP = 0.01  # real time keeps up while at most this share of steps end after the next one is due
 
 
+def frozen(summary: dict[str, Any]) -> list[str]:
+    """The agents a scheduled freeze stopped: once thawed, every step they catch up on is late — the freeze's, not
+    the machine's."""
+    return sorted({f["target"] for f in summary.get("faults", {}).get("scheduled", []) if f["action"] == "freeze"})
+
+
 def late_share(summary: dict[str, Any]) -> tuple[float, float] | None:
     """Real time: the share of steps whose work ended after the next step was due, mean over processes and the
-    worst one (None for lockstep). Per process, not per agent: the agents of a shard host share its clock."""
-    if summary["mode"] != "realtime" or not summary["agents"]:
+    worst one (None for lockstep, or when no process is left to judge). Per process, not per agent: the agents of
+    a shard host share its clock. Over the ticks each one stepped (all k = 0 … steps, unless the run stopped
+    early), and without the processes of `frozen` agents."""
+    if summary["mode"] != "realtime":
         return None
-    ticks = summary["steps"] + 1  # the clock's ticks k = 0 … steps
-    per_process = {a["pid"]: a["overruns"] / ticks for a in summary["agents"]}
+    held = set(frozen(summary))
+    excused = {a["pid"] for a in summary["agents"] if a["id"] in held}
+    per_process = {a["pid"]: a["overruns"] / (a["steps"] + 1) for a in summary["agents"]
+                   if a["pid"] is not None and a["pid"] not in excused}  # no pid: it never reported
+    if not per_process:
+        return None
     shares = list(per_process.values())
     return sum(shares) / len(shares), max(shares)
 
@@ -61,13 +73,15 @@ def print_summary(summary: dict[str, Any], out: Path, console: Console | None = 
     console.print(f"{len(agents)} agents, {len({a['pid'] for a in agents})} processes, {summary['duration_s']:.2f} s "
                   f"wall · {recorded}{out / 'summary.json'}")
     late = late_share(summary)
+    held = frozen(summary)
+    besides = f" (not counting {', '.join(held)}, frozen by faults.schedule)" if held else ""
     if late is not None and late[0] > KEEP_UP:
         console.print(
             f"[yellow]real time did not keep up: {late[0]:.1%} of steps ended after the next one was due (worst "
-            f"process {late[1]:.1%}), so the agents' delays include this machine's; use shard hosts "
+            f"process {late[1]:.1%}){besides}, so the agents' delays include this machine's; use shard hosts "
             "(launch.agents_per_process with launch.batch = true), a larger run.dt or fewer agents[/yellow]")
     elif late is not None:
-        console.print(f"real time kept up: {late[0]:.1%} of steps late (worst process {late[1]:.1%})")
+        console.print(f"real time kept up: {late[0]:.1%} of steps late (worst process {late[1]:.1%}){besides}")
     for p in summary.get("faults", {}).get("never_fired", []):
         console.print(f"[yellow]scheduled fault never fired: {p['action']} {p['target'] or 'router'} at t = "
                       f"{p['t']:g} s — {p['why']}[/yellow]")

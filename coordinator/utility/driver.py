@@ -351,6 +351,7 @@ def run_coordinator(scenario: Scenario, out: Path | None) -> dict[str, Any]:
         Coordinator(session, scenario) as coord,
     ):
         state, reason = "done", ""
+        t0: float | None = None
         try:
             info = coord.start()
             t0 = time.perf_counter()
@@ -361,6 +362,8 @@ def run_coordinator(scenario: Scenario, out: Path | None) -> dict[str, Any]:
             coord.gather()
             coord.wall_s = time.perf_counter() - t0
         except BaseException as exc:
+            if t0 is not None:  # stopped mid-run: the wall time it ran
+                coord.wall_s = time.perf_counter() - t0
             state, reason = ("interrupted", "SIGINT") if isinstance(exc, KeyboardInterrupt) else ("failed", str(exc))
             coord.finish("abort", reason)
             coord.last_reports(ABORT_REPORTS_S)

@@ -43,6 +43,7 @@ def run_and_print(scenario: Scenario, mode: Mode | None, out: Path, timeout: flo
     from gridswarm.coordinator.outputs import run_folder
     from gridswarm.coordinator.report.outcome import phase_table
     from gridswarm.coordinator.report.summary_table import print_summary
+    from gridswarm.errors import GridswarmError
     from gridswarm.lifeline import stopped_by
 
     run_folder(out, "--out", force)  # refused in the flag's own words before anything runs
@@ -53,6 +54,9 @@ def run_and_print(scenario: Scenario, mode: Mode | None, out: Path, timeout: flo
     except KeyboardInterrupt:
         typer.echo(f"interrupted by {signals[0] if signals else 'SIGINT'}; every process stopped", err=True)
         raise typer.Exit(130) from None
+    except GridswarmError:
+        print_stopped(out)
+        raise
     summary = result.summary
     console = Console()
     print_summary(summary, result.folder, console)
@@ -64,6 +68,23 @@ def run_and_print(scenario: Scenario, mode: Mode | None, out: Path, timeout: flo
         for note in notes:
             console.print(note, highlight=False)
     return result
+
+
+def print_stopped(out: Path) -> None:
+    """A run that failed after its processes started: the summary table of what each agent did until then, from
+    the ``summary.json`` its coordinator wrote as it stopped (``run_folder`` removed any older one). A refused
+    run started nothing: its summary has no agents, and the error line says it all."""
+    from rich.console import Console
+
+    from gridswarm.coordinator.report.summary_table import print_summary
+
+    path = out / "summary.json"
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, ValueError):  # none, or cut short: the run's own error, raised next, is what matters
+        return
+    if summary.get("agents"):
+        print_summary(summary, out, Console())
 
 
 def run_command(

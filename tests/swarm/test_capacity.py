@@ -70,6 +70,9 @@ def test_a_realtime_swarm_run_anyway_is_stopped_when_it_falls_behind(tmp_path: P
     result = summary(out)
     assert result["state"] == "failed" and result["reason"].startswith("real time fell behind")
     assert len(result["agents"]) == 32 and sum(a["steps"] > 0 for a in result["agents"]) > 0
+    assert 1 < result["duration_s"] < took  # the wall time it ran, not 0
+    # and the terminal shows the table a finished run ends with: what each agent did before the stop
+    assert "kuramoto/1 " in proc.stdout and "real time did not keep up" in proc.stdout, proc.stdout
     assert processes_mentioning(str(out)) == []
 
 

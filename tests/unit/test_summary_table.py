@@ -13,7 +13,7 @@ from gridswarm.coordinator.report.summary_table import late_share, print_summary
 def _summary(mode: str, overruns: dict[str, tuple[int, int]], steps: int = 99) -> dict[str, Any]:
     """agent id → (pid, overruns)."""
     agents = [{"id": a, "pid": pid, "state": "done", "published": steps + 1, "received": 0, "dropped": {},
-               "overruns": n} for a, (pid, n) in overruns.items()]
+               "overruns": n, "steps": steps} for a, (pid, n) in overruns.items()]
     return {"run_id": "r", "mode": mode, "steps": steps, "dt": 0.01, "duration_s": 1.0, "agents": agents,
             "recorder": {"recorded": 0, "missing": {}}}
 
@@ -41,3 +41,18 @@ def test_a_run_that_kept_up_says_that_and_lockstep_says_nothing() -> None:
     assert "real time kept up: 0.5% of steps late (worst process 1.0%)" in _printed(
         _summary("realtime", {"a/1": (10, 1), "a/2": (11, 0)}))
     assert "real time" not in _printed(_summary("lockstep", {"a/1": (10, 0)}))
+
+
+def test_a_run_stopped_early_is_judged_over_the_steps_it_ran() -> None:
+    s = _summary("realtime", {"a/1": (10, 30), "a/2": (11, 0), "a/3": (None, 0)}, steps=999)
+    for a in s["agents"]:
+        a["steps"] = 99 if a["pid"] else 0  # stopped at step 99 of 999; a/3 never reported
+    assert late_share(s) == (0.15, 0.3)
+
+
+def test_a_scheduled_freeze_is_not_blamed_on_the_machine() -> None:
+    s = _summary("realtime", {"a/1": (10, 40), "a/2": (11, 0), "a/3": (12, 1)})
+    s["faults"] = {"scheduled": [{"action": "freeze", "target": "a/1", "at_t": 1.0}]}
+    assert late_share(s) == (0.005, 0.01)
+    assert "real time kept up: 0.5% of steps late (worst process 1.0%) (not counting a/1, frozen by " \
+           "faults.schedule)" in _printed(s)
