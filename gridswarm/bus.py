@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import random
 import socket
 import sys
 from collections.abc import Iterator
@@ -129,11 +130,30 @@ def open_session(
             print(f"warning: the Zenoh session did not close cleanly: {exc}", file=sys.stderr)
 
 
+LISTEN_PORTS_FROM = 10_000  # the rendezvous ports drawn from here to below the kernel's ephemeral ones
+_EPHEMERAL = Path("/proc/sys/net/ipv4/ip_local_port_range")
+_EPHEMERAL_FROM = 49_152  # IANA's dynamic ports, where the kernel does not say
+
+
 def free_tcp_endpoint(host: str = "127.0.0.1") -> str:
-    """A loopback endpoint with a port free right now (the launcher's rendezvous)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return f"tcp/{host}:{s.getsockname()[1]}"
+    """A loopback endpoint with a port free right now (the launcher's rendezvous), drawn at random below the
+    kernel's ephemeral range: a port from inside it (``bind(0)``'s) is free only until some other process's
+    outgoing connection takes it, before the coordinator listens there — seen in CI as "Address already in
+    use". Below the range only another listener that draws the same number can."""
+    try:
+        top = int(_EPHEMERAL.read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        top = _EPHEMERAL_FROM
+    draw = random.SystemRandom()
+    for _ in range(64):
+        port = draw.randrange(LISTEN_PORTS_FROM, max(top, LISTEN_PORTS_FROM + 1))
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind((host, port))
+            except OSError:
+                continue  # taken: draw again
+            return f"tcp/{host}:{port}"
+    raise BusError(f"no free TCP port on {host} in {LISTEN_PORTS_FROM}–{top - 1} after 64 draws")
 
 
 def payload_bytes(sample: zenoh.Sample) -> bytes:

@@ -254,10 +254,10 @@ class Intake:
         values = np.array(bodies, dtype=float).reshape(len(cols), len(self._values[ch]))  # validated floats
         if kept is not None:
             j, new, t_pub, values = j[kept], new[kept], t_pub[kept], values[kept]
-        if self._excused_columns:
-            self._pending -= int(((seq[j] < self._k) & (self._k <= new) & ~self._excused[j]).sum())
-        else:
-            self._pending -= int(((seq[j] < self._k) & (self._k <= new)).sum())
+        arrived = (seq[j] < self._k) & (self._k <= new)  # states of the step the barrier waits for
+        if self._excused_columns:  # the lost are not waited for
+            arrived &= ~self._excused[j]
+        self._pending -= int(arrived.sum())
         seq[j] = new
         self._t_pub[ch][j] = t_pub
         self._taken[j] += 1

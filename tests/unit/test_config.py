@@ -68,3 +68,18 @@ def test_sessions_run_without_zenohs_shared_memory_unless_a_json5_config_is_give
     assert json.loads(zenoh_config(plain.bus, "member").get_json("transport/shared_memory/enabled")) is False
     given = load_scenario(kuramoto, ['bus.json5={mode: "peer"}'])
     assert json.loads(zenoh_config(given.bus, "member").get_json("transport/shared_memory/enabled")) is True
+
+
+def test_the_rendezvous_port_is_drawn_below_the_kernels_ephemeral_ports() -> None:
+    """A port the kernel hands out (``bind(0)``, any outgoing connection) can be taken between the draw and the
+    coordinator's listen: the launcher's endpoint comes from below that range, free when drawn."""
+    import socket
+
+    from gridswarm.bus import LISTEN_PORTS_FROM, free_tcp_endpoint
+
+    low = int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    ports = {int(free_tcp_endpoint().rsplit(":", 1)[1]) for _ in range(20)}
+    assert all(LISTEN_PORTS_FROM <= p < low for p in ports) and len(ports) > 10  # drawn, not one fixed port
+    held = socket.socket()
+    held.bind(("127.0.0.1", min(ports)))  # still free: nothing listens there yet
+    held.close()

@@ -115,6 +115,11 @@ def test_lost_agents_are_not_waited_for() -> None:
     got.on_state(*state("kuramoto/5", 2))
     got.on_state(*state("kuramoto/6", 2))
     assert got.complete() and woken.count == 2
+    got.expect(3)
+    got.excuse(["kuramoto/6"])
+    for a in [*IDS[:4], "kuramoto/6"]:  # an excused agent's state still comes: it stands in for nobody
+        got.on_state(*state(a, 3))
+    assert not got.complete() and got.late() == ["kuramoto/5"]
 
 
 def test_the_board_carries_the_latest_coupled_values_and_their_steps() -> None:
