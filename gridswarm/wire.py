@@ -209,7 +209,7 @@ def _builtin_of(obj: Any) -> Any:
 
 # msgspec's encoder writes the bytes msgpack's ``packb(..., use_bin_type=True)`` writes (floats as float64, ints
 # in their smallest form, keys in insertion order: tests/unit/test_fuzz_wire.py holds it to that), in a third of
-# the time — and every agent encodes its state every step. One encoder for every thread: msgspec (≥ 0.18, as pinned)
+# the time — and every agent encodes its state every step. One encoder for every thread: msgspec (≥ 0.18.6, as pinned)
 # keeps each call's state on that call's stack.
 _pack = msgspec.msgpack.Encoder(enc_hook=_builtin_of).encode
 
