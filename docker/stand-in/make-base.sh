@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Make a stand-in for the official python:3.11-slim-bookworm image from Debian packages, for an engine that can
 # pull no image (no registry reachable): debootstrap a minimal bookworm with python3 from the mirror apt is
-# configured with, `docker import` it, and make it look like the official image where the build relies on it —
+# configured with ($GRIDSWARM_DEBIAN_MIRROR if set), `docker import` it, and make it look like the official image where the build relies on it —
 # a python3 with pip as /usr/local/bin/python3, pip configured the way this host's pip is (its CA bundle and
 # index), so `pip install` inside a build reaches the index this machine uses.
 #
@@ -26,7 +26,8 @@ done
 
 if [ ! -s "$rootfs_tar" ]; then
     mirror="$(apt-cache policy | awk '$3 ~ /^bookworm\/main$/ {print $2; exit}')"
-    mirror="${mirror:-http://deb.debian.org/debian}"
+    mirror="${GRIDSWARM_DEBIAN_MIRROR:-$mirror}"
+    [ -n "$mirror" ] || { echo "make-base: apt knows no bookworm/main mirror; set GRIDSWARM_DEBIAN_MIRROR to one" >&2; exit 2; }
     mkdir -p "$cache"
     work="$(mktemp -d "$cache/rootfs.XXXXXX")"
     trap 'rm -rf "$work"' EXIT  # also when debootstrap fails
