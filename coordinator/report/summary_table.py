@@ -24,6 +24,11 @@ def elided(items: list[Any], keep: int) -> tuple[list[Any], int, list[Any]]:
 KEEP_UP = 0.01  # real time keeps up while at most this share of steps end after the next one is due
 
 
+def counted(n: int, one: str, many: str | None = None) -> str:
+    """``1 agent``, ``2 agents``, ``1 process``: the summary's lines are read by people, often of one thing."""
+    return f"{n} {one}" if n == 1 else f"{n} {many or one + 's'}"
+
+
 def frozen(summary: dict[str, Any]) -> list[str]:
     """The agents a scheduled freeze stopped: once thawed, every step they catch up on is late — the freeze's, not
     the machine's."""
@@ -70,7 +75,8 @@ def print_summary(summary: dict[str, Any], out: Path, console: Console | None = 
     rec = summary.get("recorder")
     recorded = (f"recorded {rec.get('recorded', 0)} messages, {sum(rec.get('missing', {}).values())} missing → "
                 f"{out / 'run.mcap'}, " if rec is not None else "not recorded (record.enabled = false) → ")
-    console.print(f"{len(agents)} agents, {len({a['pid'] for a in agents})} processes, {summary['duration_s']:.2f} s "
+    processes = counted(len({a["pid"] for a in agents}), "process", "processes")
+    console.print(f"{counted(len(agents), 'agent')}, {processes}, {summary['duration_s']:.2f} s "
                   f"wall · {recorded}{out / 'summary.json'}")
     late = late_share(summary)
     held = frozen(summary)
@@ -88,12 +94,12 @@ def print_summary(summary: dict[str, Any], out: Path, console: Console | None = 
     unsent = [a for a in agents if a.get("links_unsent")]
     if unsent:
         console.print(
-            f"[yellow]link reports of {len(unsent)} agents were not sent: each listed more senders than one message "
-            f"of {MAX_PAYLOAD_BYTES // 1024} KiB carries (all-to-all beyond ≈ 1 400 agents), so the recording has "
-            "no link statistics for them[/yellow]")
+            f"[yellow]link reports of {counted(len(unsent), 'agent')} were not sent: each listed more senders than one "
+            f"message of {MAX_PAYLOAD_BYTES // 1024} KiB carries (all-to-all beyond ≈ 1 400 agents), so the recording "
+            "has no link statistics for them[/yellow]")
     full = [a for a in agents if a.get("intake_full")]
     if full:
         console.print(
-            f"[yellow]the queue of states of {len(full)} agents filled up ({STEPS_QUEUED} steps of every sender's "
-            "states) while they were late: what it dropped counts as lost in their link statistics, though the "
-            "network delivered it[/yellow]")
+            f"[yellow]the queue of states of {counted(len(full), 'agent')} filled up ({STEPS_QUEUED} steps of every "
+            "sender's states) while they were late: what it dropped counts as lost in their link statistics, though "
+            "the network delivered it[/yellow]")

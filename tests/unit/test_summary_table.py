@@ -56,3 +56,11 @@ def test_a_scheduled_freeze_is_not_blamed_on_the_machine() -> None:
     assert late_share(s) == (0.005, 0.01)
     assert "real time kept up: 0.5% of steps late (worst process 1.0%) (not counting a/1, frozen by " \
            "faults.schedule)" in _printed(s)
+
+
+def test_counts_of_one_are_said_in_the_singular() -> None:
+    one = _summary("lockstep", {"a/1": (10, 0)})
+    one["agents"][0]["intake_full"] = 3
+    text = " ".join(_printed(one).split())
+    assert "1 agent, 1 process," in text and "the queue of states of 1 agent filled up" in text
+    assert "2 agents, 2 processes," in _printed(_summary("lockstep", {"a/1": (10, 0), "a/2": (11, 0)}))
