@@ -3,7 +3,8 @@
 The workload of a gridswarm real-time Kuramoto agent with no framework around it: step k is due at
 ``epoch + k·dt`` on the wall clock; the agent sleeps until then, takes the newest phase it has from every other
 agent, takes one RK4 step (the model's own pure function; unheard agents weigh 0, as gridswarm masks them) and
-puts one msgpack tuple ``(i, k, phase)``. Two ways to receive:
+puts one msgpack tuple ``(i, k, phase)``; it reports its process's CPU seconds while it stepped, all threads, as a
+gridswarm agent reports ``cpu_s``. Two ways to receive:
 
 * ``drained`` — the subscriber feeds a Zenoh ring channel that the step drains once (``try_recv`` until
   empty), so Python wakes once per step, not per message; the ring keeps the newest samples, and the last one
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 
 import msgpack
 import numpy as np
@@ -92,6 +94,7 @@ def main(hub: str, run: str, me: int, n: int, steps: int, dt: float, omega: floa
         assert start.epoch_ns is not None
         # gridswarm's own clock, so both sides sleep until due and count a late step the same way
         clock = RealtimeClock(steps, dt, 1.0, start.epoch_ns)
+        cpu0 = time.process_time()  # from here on, as a gridswarm agent counts its cpu_s
         for tick in clock:
             k = tick.k
             if variant == "drained":
@@ -101,7 +104,8 @@ def main(hub: str, run: str, me: int, n: int, steps: int, dt: float, omega: floa
                 x = rk4_step(x, inbox.phase.copy(), weight * inbox.heard, w, coupling_at(changes, k) / n, dt)
             pub.put(msgpack.packb((me, k, float(x[0]))))
             clock.done()
-        report = {"index": me, "late": clock.overruns, "steps": steps + 1, "received": inbox.received}
+        report = {"index": me, "late": clock.overruns, "steps": steps + 1, "received": inbox.received,
+                  "cpu_s": time.process_time() - cpu0}
         print(json.dumps(report), flush=True)
         start.ended.wait(timeout_s)  # keep the mesh whole until every agent has stepped
         alive.close()

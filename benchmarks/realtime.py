@@ -18,7 +18,8 @@ of its steps+1 ticks (k = 0…steps); a run's late fraction is the mean over its
 Both floors start on a barrier (alive, then ready liveliness tokens; then a start token carrying an epoch
 0.5 s ahead, as gridswarm's coordinator announces its own), so every agent starts stepping at the same wall time
 after every session is connected. Runs are interleaved per (dt, N): drained, callback, gridswarm. Keep-up N: the
-largest N whose mean late fraction is ≤ 1 %.
+largest N whose mean late fraction is ≤ 1 %. Where a side falls behind, its CPU per agent-step says whether it
+does more work or the same work later: both sides report each process's CPU seconds from its first step on.
 """
 
 from __future__ import annotations
@@ -76,12 +77,18 @@ def change_points(coupling: list[float]) -> list[list[float]]:
     return [[k, c] for k, c in enumerate(coupling) if k == 0 or c != coupling[k - 1]]
 
 
-def fractions(late: list[float], received: int, ticks: int, **extra: Any) -> dict[str, Any]:
+def fractions(late: list[float], received: int, ticks: int, dt: float, cpu_s: list[float], other_cpu_s: float = 0.0,
+              **extra: Any) -> dict[str, Any]:
     """A run's figures from its agents' late fractions; ``delivered``: of the N(N−1)·ticks states sent, the
-    share the agents took in while they stepped (the congestion control drops rather than blocks)."""
+    share the agents took in while they stepped (the congestion control drops rather than blocks). From each
+    agent process's CPU seconds while it stepped (``cpu_s``; ``other_cpu_s``: the side's other processes', as
+    gridswarm's coordinator): the CPU of one agent-step, and the share of the cores the side kept busy."""
     n = len(late)
+    cores = os.cpu_count() or 1
     return {"late_mean": statistics.fmean(late), "late_worst": max(late), "late_per_agent": late,
-            "received": received, "delivered": received / (n * (n - 1) * ticks), **extra}
+            "received": received, "delivered": received / (n * (n - 1) * ticks),
+            "cpu_us_per_agent_step": 1e6 * statistics.fmean(cpu_s) / ticks,
+            "cores_busy": (sum(cpu_s) + other_cpu_s) / (ticks * dt * cores), **extra}
 
 
 # -- the floors ----------------------------------------------------------------------------------------------
@@ -106,7 +113,7 @@ def run_floor(w: Workload, variant: str) -> dict[str, Any]:
     if any(codes):
         raise RuntimeError(f"{variant} floor agents exited with {sorted(set(codes))}")
     late = [r["late"] / r["steps"] for r in sorted(reports, key=lambda r: r["index"])]
-    return fractions(late, sum(r["received"] for r in reports), w.steps + 1,
+    return fractions(late, sum(r["received"] for r in reports), w.steps + 1, w.dt, [r["cpu_s"] for r in reports],
                      total_s=round(time.perf_counter() - t_start, 2))
 
 
@@ -120,8 +127,9 @@ def run_gridswarm(n: int, dt: float, duration: float) -> dict[str, Any]:
     processes = len({a["pid"] for a in agents})
     if processes != n:  # each agent reports its process's late steps: only one agent a process is comparable
         raise RuntimeError(f"gridswarm ran {n} agents in {processes} processes, not one each")
-    return fractions([a["overruns"] / ticks for a in agents], sum(a["received"] for a in agents), ticks,
-                     processes=processes, total_s=round(time.perf_counter() - t_start, 2))
+    return fractions([a["overruns"] / ticks for a in agents], sum(a["received"] for a in agents), ticks, dt,
+                     [a["cpu_s"] for a in agents], summary["coordinator"]["cpu_s"], processes=processes,
+                     total_s=round(time.perf_counter() - t_start, 2))
 
 
 def measure(side: str, w: Workload, duration: float) -> dict[str, Any]:
@@ -197,6 +205,19 @@ def _late_ratio(cell: dict[str, Any]) -> str:
     return _times(cell["ratio_late"], "both 0 %" if gs == 0 else "∞ (floor 0 %)")
 
 
+def _cpu(side: dict[str, Any]) -> str:
+    if "failed" in side:
+        return "failed"
+    return f"{side['cpu_us_per_agent_step']:.0f} ({side['cores_busy']:.0%})"
+
+
+def _cpu_ratio(cell: dict[str, Any]) -> str:
+    gs, fl = cell["gridswarm"], cell["drained"]
+    if "failed" in gs or "failed" in fl:
+        return "-"
+    return f"{gs['cpu_us_per_agent_step'] / fl['cpu_us_per_agent_step']:.2f}×"
+
+
 def print_report(rep: dict[str, Any]) -> None:
     print(f"real time, all-to-all Kuramoto, one process per agent, {rep['duration_s']:g} s a run on "
           f"{rep['machine']['cpus']} CPUs; late fraction of steps, mean over agents (worst agent); a step is late "
@@ -211,6 +232,11 @@ def print_report(rep: dict[str, Any]) -> None:
     print(table(["dt", "drained keep-up N", "callback keep-up N", "gridswarm keep-up N", "gridswarm / drained"],
                 rows))
     print(f"keep-up N: the largest N with {rep['keep_up']}; load average at the end: {rep['load_at_end']}")
+    print()
+    rows = [(f"{c['dt_ms']:g} ms", c["n"], *(_cpu(c[s]) for s in SIDES), _cpu_ratio(c)) for c in rep["cells"]]
+    print(table(["dt", "N", "drained floor", "callback floor", "gridswarm", "gridswarm / drained"], rows))
+    print("CPU µs per agent-step: each agent process's CPU (all threads) while it stepped, mean; in brackets the "
+          f"share of the {rep['machine']['cpus']} cores the side kept busy (gridswarm's with its coordinator)")
     for c in rep["cells"]:
         for s in SIDES:
             if "failed" in c[s]:

@@ -71,6 +71,8 @@ AGENT_STATUS = MessageType(
                               doc="link reports not sent: longer than the wire carries (senders past ≈ 1 400)"),
         "intake_full": Field("int", lo=0, required=False,
                              doc="real time: steps whose read of the process's queued states found the queue full"),
+        "cpu_s": Field("float", lo=0.0, required=False,
+                       doc="CPU seconds of the agent's process, all its threads, from its first step to this report"),
     },
     "An agent's closing report.",
 )

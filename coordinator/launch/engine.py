@@ -86,7 +86,7 @@ def run_engine(scenario: Scenario, out: Path, on_time: Callable[[float], None] |
     keys = {ch: [key(run, a, ch) for a in pop.ids] for ch in fam.channels}
     degree = sum((a.degree() for a in pop.listens.values()), np.zeros(pop.n, dtype=int))
     rec_conf = scenario.record
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     with McapRecorder(
         out / "run.mcap", chunk_bytes=rec_conf.chunk_bytes, flush_s=rec_conf.flush_s,
         metadata=run_metadata(scenario), attachments=[scenario_attachment(scenario)], encoding=rec_conf.encoding,
@@ -103,7 +103,7 @@ def run_engine(scenario: Scenario, out: Path, on_time: Callable[[float], None] |
 
         simulate(scenario, record)
         stats = rec.stats()
-    wall = time.perf_counter() - t0
+    wall, cpu_s = time.perf_counter() - t0, round(time.process_time() - cpu0, 4)  # the one process's, recording too
     steps = scenario.run.steps
     host, pid = socket.gethostname(), os.getpid()
     summary = {
@@ -112,7 +112,8 @@ def run_engine(scenario: Scenario, out: Path, on_time: Callable[[float], None] |
         "duration_s": round(wall, 4),
         "agents": [
             {"id": a, "pid": pid, "host": host, "state": "done", "published": (steps + 1) * len(fam.channels),
-             "received": int(degree[i]) * steps, "dropped": {}, "overruns": 0, "steps": steps}
+             "received": int(degree[i]) * steps, "dropped": {}, "overruns": 0, "steps": steps,
+             "cpu_s": cpu_s}
             for i, a in enumerate(pop.ids)
         ],
         "coordinator": {"ticks": steps + 1, "published": 0, "dropped": {}},

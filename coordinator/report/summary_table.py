@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import socket
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +54,18 @@ def late_share(summary: dict[str, Any]) -> tuple[float, float] | None:
     return sum(shares) / len(shares), max(shares)
 
 
+def cpu_share(summary: dict[str, Any], host: str | None = None, cores: int | None = None) -> float | None:
+    """The share of this machine's cores the run's processes (agents and coordinator) kept busy while it stepped,
+    or None when some agent ran elsewhere or no CPU time was reported (the other hosts' cores are not known)."""
+    host = host or socket.gethostname()
+    agents, coordinator = summary["agents"], summary.get("coordinator", {})
+    if not agents or summary["duration_s"] <= 0 or any(a.get("host") != host or a.get("cpu_s") is None for a in agents):
+        return None
+    per_process = {a["pid"]: a["cpu_s"] for a in agents}  # a shard host's agents all report its process's
+    busy = sum(per_process.values()) + coordinator.get("cpu_s", 0.0)
+    return busy / (summary["duration_s"] * (cores or os.cpu_count() or 1))
+
+
 def print_summary(summary: dict[str, Any], out: Path, console: Console | None = None) -> None:
     console = console or Console()
     agents = summary["agents"]
@@ -81,13 +95,15 @@ def print_summary(summary: dict[str, Any], out: Path, console: Console | None = 
     late = late_share(summary)
     held = frozen(summary)
     besides = f" (not counting {', '.join(held)}, frozen by faults.schedule)" if held else ""
+    busy = cpu_share(summary) if late is not None else None
+    load = f"; its processes kept {busy:.0%} of this machine's {os.cpu_count()} cores busy" if busy is not None else ""
     if late is not None and late[0] > KEEP_UP:
         console.print(
             f"[yellow]real time did not keep up: {late[0]:.1%} of steps ended after the next one was due (worst "
-            f"process {late[1]:.1%}){besides}, so the agents' delays include this machine's; use shard hosts "
+            f"process {late[1]:.1%}){besides}{load}, so the agents' delays include this machine's; use shard hosts "
             "(launch.agents_per_process with launch.batch = true), a larger run.dt or fewer agents[/yellow]")
     elif late is not None:
-        console.print(f"real time kept up: {late[0]:.1%} of steps late (worst process {late[1]:.1%}){besides}")
+        console.print(f"real time kept up: {late[0]:.1%} of steps late (worst process {late[1]:.1%}){besides}{load}")
     for p in summary.get("faults", {}).get("never_fired", []):
         console.print(f"[yellow]scheduled fault never fired: {p['action']} {p['target'] or 'router'} at t = "
                       f"{p['t']:g} s — {p['why']}[/yellow]")

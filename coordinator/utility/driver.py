@@ -73,7 +73,8 @@ class Coordinator:
         self._tick: dict[str, Any] = {}  # the tick the barrier waits on (re-sent when the lost change)
         self._declared: list[Any] = []
         self.ticks = 0
-        self.wall_s = 0.0
+        self.wall_s = 0.0  # from the start to the end of the run, and this process's CPU seconds in that time
+        self.cpu_s = 0.0
         self._t_open = time.monotonic()
         self._epoch_s: float | None = None  # real time: the announced epoch, from which the lag is watched
         self._pace_said: tuple[float, bool] = (0.0, False)  # when the last coord.pace went out, and if it said late
@@ -325,8 +326,12 @@ class Coordinator:
             self.scenario, self.exchange, state, reason, agents=self.agents, reports=self.losses.reports(),
             lost=self.losses.lost(), outages=[*self.losses.outages(), *self.restarts.outages()],
             restarts=self.restarts.summary(), ticks=self.ticks, published=sum(self.outbox.published.values()),
-            dropped=self.intake.dropped(), wall_s=self.wall_s,
+            dropped=self.intake.dropped(), wall_s=self.wall_s, cpu_s=self.cpu_s,
         )
+
+    def ran_since(self, t0: float, cpu0: float) -> None:
+        """The run's wall and CPU time so far, from `time.perf_counter` and `time.process_time` at its start."""
+        self.wall_s, self.cpu_s = time.perf_counter() - t0, time.process_time() - cpu0
 
 
 def keep_summary(out: Path, summary: dict[str, Any]) -> None:
@@ -354,16 +359,16 @@ def run_coordinator(scenario: Scenario, out: Path | None) -> dict[str, Any]:
         t0: float | None = None
         try:
             info = coord.start()
-            t0 = time.perf_counter()
+            t0, cpu0 = time.perf_counter(), time.process_time()
             if scenario.mode == "lockstep":
                 coord.drive_lockstep()
             else:
                 coord.drive_realtime(info)
             coord.gather()
-            coord.wall_s = time.perf_counter() - t0
+            coord.ran_since(t0, cpu0)
         except BaseException as exc:
-            if t0 is not None:  # stopped mid-run: the wall time it ran
-                coord.wall_s = time.perf_counter() - t0
+            if t0 is not None:  # stopped mid-run: the time it ran
+                coord.ran_since(t0, cpu0)
             state, reason = ("interrupted", "SIGINT") if isinstance(exc, KeyboardInterrupt) else ("failed", str(exc))
             coord.finish("abort", reason)
             coord.last_reports(ABORT_REPORTS_S)

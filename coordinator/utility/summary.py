@@ -26,10 +26,11 @@ def save_summary(out: Path, summary: Mapping[str, Any]) -> Path:
 def run_summary(scenario: Scenario, exchange: str, state: str, reason: str, *, agents: Sequence[str],
                 reports: Mapping[str, Mapping[str, Any]], lost: Mapping[str, Mapping[str, int]],
                 outages: Sequence[Mapping[str, Any]], restarts: Sequence[Mapping[str, Any]], ticks: int,
-                published: int, dropped: Mapping[str, int], wall_s: float) -> dict[str, Any]:
+                published: int, dropped: Mapping[str, int], wall_s: float, cpu_s: float = 0.0) -> dict[str, Any]:
     """``reports``: agent → its closing report; ``lost``: participant → {"detected_ns", "step"}; ``outages``
     and ``restarts`` as `Losses` and `Restarts` keep them; ``ticks``: lockstep steps passed; ``published``: the
-    coordinator's messages; ``dropped``: its rejected input by reason; ``wall_s``: from the start to the end."""
+    coordinator's messages; ``dropped``: its rejected input by reason; ``wall_s``: from the start to the end;
+    ``cpu_s``: the coordinator process's CPU seconds in that time."""
     rows = []
     for a in agents:
         st = reports.get(a, {})
@@ -39,6 +40,7 @@ def run_summary(scenario: Scenario, exchange: str, state: str, reason: str, *, a
             "published": st.get("published", 0), "received": st.get("received", 0),
             "dropped": st.get("dropped", {}), "overruns": st.get("overruns", 0), "steps": st.get("steps", 0),
             "links_unsent": st.get("links_unsent", 0), "intake_full": st.get("intake_full", 0),
+            "cpu_s": st.get("cpu_s"),  # None: it never reported
         })
     run = scenario.run
     return {
@@ -49,5 +51,5 @@ def run_summary(scenario: Scenario, exchange: str, state: str, reason: str, *, a
         "lost": [{"id": a, **v} for a, v in sorted(lost.items())],
         "outages": sorted(outages, key=lambda o: o["back_ns"]),  # the loss policy's and the restarts', in time
         "restarts": list(restarts),
-        "coordinator": {"ticks": ticks, "published": published, "dropped": dict(dropped)},
+        "coordinator": {"ticks": ticks, "published": published, "dropped": dict(dropped), "cpu_s": round(cpu_s, 4)},
     }

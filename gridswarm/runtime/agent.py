@@ -95,6 +95,7 @@ class Agent:
         self.published: Counter[str] = Counter()  # messages per own key
         self.carried: Counter[str] = Counter()  # messages carrying each agent's data (batches count for all)
         self.steps_done = 0
+        self._cpu_from: float | None = None  # the process's CPU time when its first step began
         self.links_unsent: Counter[str] = Counter()  # per agent: its link reports too long for the wire
         self._unfit: dict[str, np.ndarray] = {}  # per channel: the rows whose link report cannot fit (`cannot_fit`)
         self._run_info: dict[str, Any] | None = None
@@ -400,6 +401,7 @@ class Agent:
             # collection at the same step, and each shard host of 32 was late 3–4 steps in a row at once
             gc.collect()
             gc.freeze()
+        self._cpu_from = time.process_time()
         try:
             self.loop()
         except BaseException:
@@ -418,6 +420,7 @@ class Agent:
             intake.drain()
         self._publish_links(self.steps_done + 1, t_end)
         received = sum(t.received for t in self.tables.values())
+        cpu_s = 0.0 if self._cpu_from is None else time.process_time() - self._cpu_from
         out = []
         for a in self.ids:
             mine = {k: v for k, v in self.published.items() if k.startswith(key(self.run, a, ""))}
@@ -426,7 +429,7 @@ class Agent:
                 "published": self.carried[a], "received": received, "dropped": self.drops.by_reason(),
                 "overruns": self.clock.overruns if self.clock else 0, "steps": self.steps_done,
                 "published_by_key": mine, "links_unsent": self.links_unsent[a],
-                "intake_full": sum(intake.full for intake in self.intakes.values()),
+                "intake_full": sum(intake.full for intake in self.intakes.values()), "cpu_s": round(cpu_s, 4),
             }
             payload = encode(messages.AGENT_STATUS.name, a, 0, t_end, body)
             self.pubs[(a, "status")].put(payload, attachment=self._mac(a, payload))

@@ -91,6 +91,8 @@ def test_realtime_quick() -> None:
                 assert n != 4 and got["failed"], (side, got)
                 continue
             assert len(got["late_per_agent"]) == n and 0 <= got["late_mean"] <= got["late_worst"] <= 1
+            # at most all the cores, but for what runs on past the last due step (the coordinator gathering reports)
+            assert got["cpu_us_per_agent_step"] > 0 and 0 < got["cores_busy"] < 1.5, (side, got)
     small = cells[(50.0, 4)]
     assert all("failed" not in small[side] for side in ("drained", "callback", "gridswarm")), small
     assert small["drained"]["received"] > 0 and small["gridswarm"]["processes"] == 4

@@ -147,3 +147,6 @@ def test_real_time_link_delays_are_the_networks_not_the_wait_for_the_next_step(t
     assert 0 < max(p50) < 25, p50  # stamped when read it would be ≈ 100 ms, the step
     summary = json.loads((out / "summary.json").read_text())
     assert all(a["intake_full"] == 0 for a in summary["agents"])
+    # each process's CPU while it stepped (≈ 0.03 s here), not its set-up: 3 agents asleep most of 2 s
+    assert all(0 < a["cpu_s"] < 0.25 for a in summary["agents"]), summary["agents"]  # importing alone is ≈ 0.5 s
+    assert 0 < summary["coordinator"]["cpu_s"] < summary["duration_s"]

@@ -7,7 +7,7 @@ from typing import Any
 
 from rich.console import Console
 
-from gridswarm.coordinator.report.summary_table import late_share, print_summary
+from gridswarm.coordinator.report.summary_table import cpu_share, late_share, print_summary
 
 
 def _summary(mode: str, overruns: dict[str, tuple[int, int]], steps: int = 99) -> dict[str, Any]:
@@ -64,3 +64,14 @@ def test_counts_of_one_are_said_in_the_singular() -> None:
     text = " ".join(_printed(one).split())
     assert "1 agent, 1 process," in text and "the queue of states of 1 agent filled up" in text
     assert "2 agents, 2 processes," in _printed(_summary("lockstep", {"a/1": (10, 0), "a/2": (11, 0)}))
+
+
+def test_the_cpu_share_counts_each_process_once_with_the_coordinator() -> None:
+    s = _summary("realtime", {"a/1": (10, 0), "a/2": (10, 0), "a/3": (11, 0)})  # a/1 and a/2 share a shard host
+    s["duration_s"], s["coordinator"] = 2.0, {"cpu_s": 0.5}
+    for a, cpu in zip(s["agents"], (1.0, 1.0, 0.5), strict=True):
+        a["host"], a["cpu_s"] = "h", cpu
+    assert cpu_share(s, "h", 2) == (1.0 + 0.5 + 0.5) / (2.0 * 2)
+    assert cpu_share(s, "elsewhere", 2) is None  # another host's cores are not known
+    s["agents"][2]["cpu_s"] = None  # never reported
+    assert cpu_share(s, "h", 2) is None
