@@ -149,10 +149,12 @@ def test_ip_loss_becomes_tcp_retransmission_delay_not_message_loss(real_run: Pat
     links = _links(real_run)
     # at message level (seq gaps) TCP hides the loss, all but what congestion sheds: real-time states go out with
     # Zenoh's DROP congestion control, and the burst a retransmission stall releases can find a queue full (one
-    # state of ≈ 500 on one link, in about one run of four on a loaded machine). An order of magnitude under the
-    # packets dropped, or the IP loss has become message loss. Received < 600 only by what was in flight at the end
-    lost = sum(v["lost"] for v in links.values())
-    assert 10 * lost <= dropped and all(v["lost"] <= 0.01 * v["received"] for v in links.values()), links
+    # state of ≈ 500 on one link, in about one run of four on a loaded machine). What the sender sheds never
+    # leaves it, so each of its receivers misses the same states (seen: 3 on each of kuramoto/2's three links):
+    # they are counted once, at the link that missed most. An order of magnitude under the packets dropped, or the
+    # IP loss has become message loss. Received < 600 only by what was in flight at the end
+    shed = {src: max(v["lost"] for (s, _), v in links.items() if s == src) for src, _ in links}
+    assert 10 * sum(shed.values()) <= dropped and all(v["lost"] <= 0.01 * v["received"] for v in links.values()), links
     assert all(v["duplicated"] == 0 and v["received"] >= 400 for v in links.values()), links
     print("\nlink delays, ms (p50 / p99):")
     for (src, dst), v in sorted(links.items()):
