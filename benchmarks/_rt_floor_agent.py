@@ -94,7 +94,7 @@ def main(hub: str, run: str, me: int, n: int, steps: int, dt: float, omega: floa
         assert start.epoch_ns is not None
         # gridswarm's own clock, so both sides sleep until due and count a late step the same way
         clock = RealtimeClock(steps, dt, 1.0, start.epoch_ns)
-        cpu0 = time.process_time()  # from here on, as a gridswarm agent counts its cpu_s
+        cpu0, wall0 = time.process_time(), time.perf_counter()  # from here on, as a gridswarm agent counts its cpu_s
         for tick in clock:
             k = tick.k
             if variant == "drained":
@@ -105,7 +105,7 @@ def main(hub: str, run: str, me: int, n: int, steps: int, dt: float, omega: floa
             pub.put(msgpack.packb((me, k, float(x[0]))))
             clock.done()
         report = {"index": me, "late": clock.overruns, "steps": steps + 1, "received": inbox.received,
-                  "cpu_s": time.process_time() - cpu0}
+                  "cpu_s": time.process_time() - cpu0, "wall_s": time.perf_counter() - wall0}
         print(json.dumps(report), flush=True)
         start.ended.wait(timeout_s)  # keep the mesh whole until every agent has stepped
         alive.close()

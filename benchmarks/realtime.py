@@ -77,18 +77,19 @@ def change_points(coupling: list[float]) -> list[list[float]]:
     return [[k, c] for k, c in enumerate(coupling) if k == 0 or c != coupling[k - 1]]
 
 
-def fractions(late: list[float], received: int, ticks: int, dt: float, cpu_s: list[float], other_cpu_s: float = 0.0,
-              **extra: Any) -> dict[str, Any]:
+def fractions(late: list[float], received: int, ticks: int, wall_s: float, cpu_s: list[float],
+              other_cpu_s: float = 0.0, **extra: Any) -> dict[str, Any]:
     """A run's figures from its agents' late fractions; ``delivered``: of the N(N−1)·ticks states sent, the
     share the agents took in while they stepped (the congestion control drops rather than blocks). From each
     agent process's CPU seconds while it stepped (``cpu_s``; ``other_cpu_s``: the side's other processes', as
-    gridswarm's coordinator): the CPU of one agent-step, and the share of the cores the side kept busy."""
+    gridswarm's coordinator): the CPU of one agent-step, and the share of the cores the side kept busy over the
+    ``wall_s`` it stepped (longer than the schedule where agents fell behind)."""
     n = len(late)
     cores = os.cpu_count() or 1
     return {"late_mean": statistics.fmean(late), "late_worst": max(late), "late_per_agent": late,
             "received": received, "delivered": received / (n * (n - 1) * ticks),
             "cpu_us_per_agent_step": 1e6 * statistics.fmean(cpu_s) / ticks,
-            "cores_busy": (sum(cpu_s) + other_cpu_s) / (ticks * dt * cores), **extra}
+            "cores_busy": (sum(cpu_s) + other_cpu_s) / (wall_s * cores), **extra}
 
 
 # -- the floors ----------------------------------------------------------------------------------------------
@@ -113,8 +114,8 @@ def run_floor(w: Workload, variant: str) -> dict[str, Any]:
     if any(codes):
         raise RuntimeError(f"{variant} floor agents exited with {sorted(set(codes))}")
     late = [r["late"] / r["steps"] for r in sorted(reports, key=lambda r: r["index"])]
-    return fractions(late, sum(r["received"] for r in reports), w.steps + 1, w.dt, [r["cpu_s"] for r in reports],
-                     total_s=round(time.perf_counter() - t_start, 2))
+    return fractions(late, sum(r["received"] for r in reports), w.steps + 1, max(r["wall_s"] for r in reports),
+                     [r["cpu_s"] for r in reports], total_s=round(time.perf_counter() - t_start, 2))
 
 
 # -- gridswarm -----------------------------------------------------------------------------------------------
@@ -127,8 +128,10 @@ def run_gridswarm(n: int, dt: float, duration: float) -> dict[str, Any]:
     processes = len({a["pid"] for a in agents})
     if processes != n:  # each agent reports its process's late steps: only one agent a process is comparable
         raise RuntimeError(f"gridswarm ran {n} agents in {processes} processes, not one each")
-    return fractions([a["overruns"] / ticks for a in agents], sum(a["received"] for a in agents), ticks, dt,
-                     [a["cpu_s"] for a in agents], summary["coordinator"]["cpu_s"], processes=processes,
+    # the coordinator's wall, start to end: a little longer than the agents' stepping, as its cpu_s is
+    return fractions([a["overruns"] / ticks for a in agents], sum(a["received"] for a in agents), ticks,
+                     summary["duration_s"], [a["cpu_s"] for a in agents], summary["coordinator"]["cpu_s"],
+                     processes=processes,
                      total_s=round(time.perf_counter() - t_start, 2))
 
 
