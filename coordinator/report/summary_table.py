@@ -55,8 +55,9 @@ def late_share(summary: dict[str, Any]) -> tuple[float, float] | None:
 
 
 def cpu_share(summary: dict[str, Any], host: str | None = None, cores: int | None = None) -> float | None:
-    """The share of this machine's cores the run's processes (agents and coordinator) kept busy while it stepped,
-    or None when some agent ran elsewhere or no CPU time was reported (the other hosts' cores are not known)."""
+    """The share of this machine's cores the run's agents and coordinator kept busy while it stepped (not the
+    recorder, which reports no CPU time), or None when some agent ran elsewhere or reported none (the other
+    hosts' cores are not known)."""
     host = host or socket.gethostname()
     agents, coordinator = summary["agents"], summary.get("coordinator", {})
     if not agents or summary["duration_s"] <= 0 or any(a.get("host") != host or a.get("cpu_s") is None for a in agents):
@@ -96,7 +97,8 @@ def print_summary(summary: dict[str, Any], out: Path, console: Console | None = 
     held = frozen(summary)
     besides = f" (not counting {', '.join(held)}, frozen by faults.schedule)" if held else ""
     busy = cpu_share(summary) if late is not None else None
-    load = f"; its processes kept {busy:.0%} of this machine's {os.cpu_count()} cores busy" if busy is not None else ""
+    cores = f"{os.cpu_count()} cores"
+    load = "" if busy is None else f"; its agents and coordinator kept {busy:.0%} of this machine's {cores} busy"
     if late is not None and late[0] > KEEP_UP:
         console.print(
             f"[yellow]real time did not keep up: {late[0]:.1%} of steps ended after the next one was due (worst "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import socket
 from pathlib import Path
 from typing import Any
 
@@ -73,5 +74,8 @@ def test_the_cpu_share_counts_each_process_once_with_the_coordinator() -> None:
         a["host"], a["cpu_s"] = "h", cpu
     assert cpu_share(s, "h", 2) == (1.0 + 0.5 + 0.5) / (2.0 * 2)
     assert cpu_share(s, "elsewhere", 2) is None  # another host's cores are not known
+    for a in s["agents"]:
+        a["host"] = socket.gethostname()
+    assert f"its agents and coordinator kept {cpu_share(s):.0%} of this machine's" in " ".join(_printed(s).split())
     s["agents"][2]["cpu_s"] = None  # never reported
     assert cpu_share(s, "h", 2) is None
