@@ -49,6 +49,7 @@ from _common import (
 from lockstep import Workload
 
 from gridswarm.config.scenario import load_scenario
+from gridswarm.coordinator.report.summary_table import cpu_share
 
 SCENARIO = HERE.parent / "scenarios" / "kuramoto.toml"
 SIZES = [4, 8, 16, 32]
@@ -77,19 +78,16 @@ def change_points(coupling: list[float]) -> list[list[float]]:
     return [[k, c] for k, c in enumerate(coupling) if k == 0 or c != coupling[k - 1]]
 
 
-def fractions(late: list[float], received: int, ticks: int, wall_s: float, cpu_s: list[float],
-              other_cpu_s: float = 0.0, **extra: Any) -> dict[str, Any]:
+def fractions(late: list[float], received: int, ticks: int, cpu_s: list[float], cores_busy: float,
+              **extra: Any) -> dict[str, Any]:
     """A run's figures from its agents' late fractions; ``delivered``: of the N(N−1)·ticks states sent, the
-    share the agents took in while they stepped (the congestion control drops rather than blocks). From each
-    agent process's CPU seconds while it stepped (``cpu_s``; ``other_cpu_s``: the side's other processes', as
-    gridswarm's coordinator): the CPU of one agent-step, and the share of the cores the side kept busy over the
-    ``wall_s`` it stepped (longer than the schedule where agents fell behind)."""
+    share the agents took in while they stepped (the congestion control drops rather than blocks). ``cpu_s``:
+    each agent process's CPU seconds while it stepped, giving the CPU of one agent-step; ``cores_busy``: the share
+    of the cores the side kept busy while it stepped."""
     n = len(late)
-    cores = os.cpu_count() or 1
     return {"late_mean": statistics.fmean(late), "late_worst": max(late), "late_per_agent": late,
             "received": received, "delivered": received / (n * (n - 1) * ticks),
-            "cpu_us_per_agent_step": 1e6 * statistics.fmean(cpu_s) / ticks,
-            "cores_busy": (sum(cpu_s) + other_cpu_s) / (wall_s * cores), **extra}
+            "cpu_us_per_agent_step": 1e6 * statistics.fmean(cpu_s) / ticks, "cores_busy": cores_busy, **extra}
 
 
 # -- the floors ----------------------------------------------------------------------------------------------
@@ -114,8 +112,11 @@ def run_floor(w: Workload, variant: str) -> dict[str, Any]:
     if any(codes):
         raise RuntimeError(f"{variant} floor agents exited with {sorted(set(codes))}")
     late = [r["late"] / r["steps"] for r in sorted(reports, key=lambda r: r["index"])]
-    return fractions(late, sum(r["received"] for r in reports), w.steps + 1, max(r["wall_s"] for r in reports),
-                     [r["cpu_s"] for r in reports], total_s=round(time.perf_counter() - t_start, 2))
+    cpu_s = [r["cpu_s"] for r in reports]
+    # over the wall time the agents stepped: longer than the schedule where they fell behind
+    busy = sum(cpu_s) / (max(r["wall_s"] for r in reports) * (os.cpu_count() or 1))
+    return fractions(late, sum(r["received"] for r in reports), w.steps + 1, cpu_s, busy,
+                     total_s=round(time.perf_counter() - t_start, 2))
 
 
 # -- gridswarm -----------------------------------------------------------------------------------------------
@@ -128,10 +129,9 @@ def run_gridswarm(n: int, dt: float, duration: float) -> dict[str, Any]:
     processes = len({a["pid"] for a in agents})
     if processes != n:  # each agent reports its process's late steps: only one agent a process is comparable
         raise RuntimeError(f"gridswarm ran {n} agents in {processes} processes, not one each")
-    # the coordinator's wall, start to end: a little longer than the agents' stepping, as its cpu_s is
+    # the share the run's own printout gives: agents and coordinator, over the coordinator's wall time
     return fractions([a["overruns"] / ticks for a in agents], sum(a["received"] for a in agents), ticks,
-                     summary["duration_s"], [a["cpu_s"] for a in agents], summary["coordinator"]["cpu_s"],
-                     processes=processes,
+                     [a["cpu_s"] for a in agents], cpu_share(summary), processes=processes,
                      total_s=round(time.perf_counter() - t_start, 2))
 
 
@@ -215,10 +215,8 @@ def _cpu(side: dict[str, Any]) -> str:
 
 
 def _cpu_ratio(cell: dict[str, Any]) -> str:
-    gs, fl = cell["gridswarm"], cell["drained"]
-    if "failed" in gs or "failed" in fl:
-        return "-"
-    return f"{gs['cpu_us_per_agent_step'] / fl['cpu_us_per_agent_step']:.2f}×"
+    per_step = "cpu_us_per_agent_step"
+    return _times(ratio(cell["gridswarm"].get(per_step), cell["drained"].get(per_step)), "-")
 
 
 def print_report(rep: dict[str, Any]) -> None:

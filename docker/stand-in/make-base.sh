@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # Make a stand-in for the official python:3.11-slim-bookworm image from Debian packages, for an engine that can
 # pull no image (no registry reachable): debootstrap a minimal bookworm with python3 from the mirror apt is
-# configured with ($GRIDSWARM_DEBIAN_MIRROR if set), `docker import` it, and make it look like the official image where the build relies on it —
-# a python3 with pip as /usr/local/bin/python3, pip configured the way this host's pip is (its CA bundle and
-# index), so `pip install` inside a build reaches the index this machine uses.
+# configured with ($GRIDSWARM_DEBIAN_MIRROR if set), `docker import` it, and make it look like the official image
+# where the build relies on it — a python3 with pip as /usr/local/bin/python3, pip configured the way this host's
+# pip is (its CA bundle and index), so `pip install` inside a build reaches the index this machine uses.
 #
 #   docker/stand-in/make-base.sh [TAG]        default TAG: gridswarm-base:bookworm; prints TAG when done
 #

@@ -78,4 +78,4 @@ def test_the_cpu_share_counts_each_process_once_with_the_coordinator() -> None:
         a["host"] = socket.gethostname()
     assert f"its agents and coordinator kept {cpu_share(s):.0%} of this machine's" in " ".join(_printed(s).split())
     s["agents"][2]["cpu_s"] = None  # never reported
-    assert cpu_share(s, "h", 2) is None
+    assert cpu_share(s) is None
